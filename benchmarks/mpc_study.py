@@ -7,7 +7,8 @@ over the nominal prediction; reach final error open loop over MPC), and write a 
 plot per task into ``--out``.
 
     python benchmarks/mpc_study.py [--samples 64] [--mismatch nominal] [--tasks throw,reach]
-                                   [--rate-hz 100] [--horizon-s 0.5] [--out docs]
+                                   [--rate-hz 100] [--horizon-s 0.5] [--delay-ms 0]
+                                   [--adapt-valves] [--control-weight 1] [--out docs]
 
 Every number depends on the seed and the preset; timings on the machine's load.
 """
@@ -56,6 +57,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--delay-ms", type=float, default=0.0,
                     help="command delay the MPC compensates (0: none)")
+    ap.add_argument("--adapt-valves", action="store_true",
+                    help="MPC: online valve adaptation")
+    ap.add_argument("--control-weight", type=float, default=1.0,
+                    help="MPC: weight of |u - u*|^2, 1/bar^2")
     ap.add_argument("--timed-ticks", type=int, default=100)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--plan-cache", type=Path, default=None,
@@ -85,7 +90,8 @@ def main() -> None:
             st = run_study(task, sol, kind, cfg, samples=args.samples, seed=args.seed,
                            rate_hz=args.rate_hz, horizon_s=args.horizon_s,
                            iterations=args.iterations, timed_ticks=args.timed_ticks,
-                           delay_s=1e-3 * args.delay_ms)
+                           delay_s=1e-3 * args.delay_ms, adapt_valves=args.adapt_valves,
+                           control_track_weight=args.control_weight)
             studies.append(st)
             s = st.summary()
             print(f"  {kind}: mean {s['task_metric_mean']:.4g} (p5 {s['task_metric_p5']:.4g}, "

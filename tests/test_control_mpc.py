@@ -69,12 +69,15 @@ def test_bad_options(solved):
 
 
 @pytest.mark.slow(minutes=3)
-@pytest.mark.parametrize("kind", mpc.CONTROLLERS)
-def test_no_mismatch_reproduces_the_nominal_solution(solved, kind):
+@pytest.mark.parametrize(("kind", "options"), [(k, {}) for k in mpc.CONTROLLERS]
+                         + [("mpc", {"adapt_valves": True})])
+def test_no_mismatch_reproduces_the_nominal_solution(solved, kind, options):
     task, sol = solved
-    ctrl = mpc.make_controller(kind, task, sol, horizon_s=0.2, rate_hz=100.0)
+    ctrl = mpc.make_controller(kind, task, sol, horizon_s=0.2, rate_hz=100.0, **options)
     tr = mm.closed_loop(mm.nominal_plant(task.arm), ctrl, task.ocp.x0, float(task.ocp.dt_s),
                         task.ocp.N, jax.random.PRNGKey(0))
+    if options.get("adapt_valves"):  # the model is right: the estimate stays at 1
+        np.testing.assert_allclose(tr.cstate.valves.scale, 1.0, atol=5e-3)
     nominal = float(task_metric(task, sol.xs[-1]))
     assert float(task_metric(task, tr.xs[-1])) == pytest.approx(nominal, rel=2e-3)
     np.testing.assert_allclose(tr.xs[:, :2], sol.xs[:, :2], atol=5e-3)
@@ -142,3 +145,30 @@ def test_delay_compensation_recovers_what_a_command_delay_costs(solved):
         tr = run(plants, jax.random.split(jax.random.PRNGKey(0), 1))
         errors[delay_s] = abs(float(task_metric(task, tr.xs[0, -1])) - nominal)
     assert errors[0.03] < 0.7 * errors[0.0], errors  # measured: 0.58 vs 1.06 m/s
+
+
+@pytest.mark.slow
+def test_valve_adaptation_reaches_what_the_slow_valves_allow(solved):
+    """On a plant whose only flaw is valves 40 % slower than the model, no controller can
+    reach the nominal hand speed; the ceiling is the task solved on the true (slow) arm. MPC
+    that estimates the valves online finds them and ends at that ceiling; without adaptation
+    it stays well below."""
+    task, sol = solved
+    slow_arm = eqx.tree_at(lambda a: a.valve.flow_scale, task.arm, jnp.asarray(0.6))
+    slow_task = make_task("max-ee-speed", slow_arm, horizon_s=HORIZON_S)
+    ceiling = float(task_metric(slow_task, ilqr.solve(slow_task.ocp, sol.us, max_iter=60).xs[-1]))
+    plant = mm.nominal_plant(task.arm, mm.MismatchConfig(name="slow-valves",
+                                                         valve_flow_scale=0.6))
+    gaps, estimate = {}, None
+    for adapt in (False, True):
+        ctrl = mpc.RecedingHorizonILQR.from_solution(task, sol, horizon_s=0.2, rate_hz=100.0,
+                                                     adapt_valves=adapt,
+                                                     control_track_weight=0.01)
+        tr = mm.closed_loop(plant, ctrl, task.ocp.x0, float(task.ocp.dt_s), task.ocp.N,
+                            jax.random.PRNGKey(0))
+        gaps[adapt] = ceiling - float(task_metric(task, tr.xs[-1]))
+        if adapt:
+            estimate = np.asarray(tr.cstate.valves.scale)
+    # measured: gaps 0.27 m/s without, 0.0005 m/s with adaptation (ceiling 1.79 m/s)
+    assert abs(gaps[True]) < 0.1 * gaps[False], gaps
+    np.testing.assert_allclose(estimate, 0.6, rtol=0.05)

@@ -209,9 +209,11 @@ def _truncated_normal(key: Array, shape: tuple[int, ...]) -> Array:
 
 def _perturb_arm(arm: Arm, rel_std: float, key: Array) -> Arm:
     """Multiply every floating array leaf of ``arm.joints`` and ``arm.chain`` (except the
-    geometry of the joint axes/offsets and gravity) by ``1 + rel_std e``, per element."""
+    geometry of the joint axes/offsets and gravity) by ``1 + rel_std e``, per element.
+    (The valve's ``flow_scale`` is kept: the plant's own ``fv`` is drawn in ``_build``.)"""
     keep = {"joint_axes", "joint_offsets_m", "gravity_m_s2", "ee_offset_m",
-            "coulomb_velocity_rad_s", "pulley_radius_slope_m_rad", "load_mass_kg"}
+            "coulomb_velocity_rad_s", "pulley_radius_slope_m_rad", "load_mass_kg",
+            "flow_scale"}
     leaves_paths = jax.tree_util.tree_flatten_with_path(eqx.filter(arm, eqx.is_array))[0]
     keys = jax.random.split(key, max(len(leaves_paths), 1))
     new = []

@@ -139,11 +139,13 @@ def run_monte_carlo(task: Task, sol: Solution, controller: Controller, name: str
     cs = tr.cstate
     failures = (np.asarray(cs.failures) if hasattr(cs, "failures")
                 else np.zeros(int(samples), dtype=int))
+    extra: dict[str, Any] = {"ys_first": np.asarray(tr.ys[0])}
+    if getattr(cs, "valves", None) is not None:  # MPC with valve adaptation
+        extra["valve_scale_estimate"] = np.asarray(cs.valves.scale)
     return MonteCarloResult(
         controller=name, task=task, metrics=np.asarray(task_metric(task, tr.xs[:, -1])),
         nominal_metric=float(task_metric(task, sol.xs[-1])), ts=np.asarray(tr.ts[0]),
-        xs=xs, us=np.asarray(tr.us), failures=failures, wall_s=wall,
-        extra={"ys_first": np.asarray(tr.ys[0])})
+        xs=xs, us=np.asarray(tr.us), failures=failures, wall_s=wall, extra=extra)
 
 
 def time_ticks(controller: Controller, x0: Array, ys: np.ndarray, dt_s: float,
@@ -237,24 +239,34 @@ class Study:
             "ticks_timed": self.timing["ticks"], "max_tick_ms": self.timing["max_tick_ms"],
         })
         doc.update(self.result.extra.get("settings", {}))
+        if "valve_scale_estimate" in self.result.extra:
+            est = self.result.extra["valve_scale_estimate"]
+            doc["valve_scale_estimate_mean"] = est.mean(axis=0).tolist()
+            doc["valve_scale_estimate_std"] = est.std(axis=0).tolist()
         return doc
 
 
 def run_study(task: Task, sol: Solution, controller_name: str, config: mm.MismatchConfig, *,
               samples: int = 16, seed: int = 0, rate_hz: float = 100.0, horizon_s: float = 0.5,
               iterations: int = 1, timed_ticks: int | None = 200,
-              delay_s: float = 0.0) -> Study:
+              delay_s: float = 0.0, adapt_valves: bool = False,
+              control_track_weight: float = 1.0) -> Study:
     """Build ``controller_name`` for the solved task, run the Monte-Carlo, time the ticks.
 
-    ``delay_s``: the command delay the MPC compensates (its prediction; 0 = none)."""
+    MPC options: ``delay_s`` the command delay it compensates (0 = none), ``adapt_valves``
+    online valve adaptation, ``control_track_weight`` the weight of ``|u - u*|^2`` (1/bar^2)."""
     check_range("--samples", samples, 1, 4096)
     check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
     controller = make_controller(controller_name, task, sol, horizon_s=horizon_s,
-                                 rate_hz=rate_hz, iterations=iterations, delay_s=delay_s)
+                                 rate_hz=rate_hz, iterations=iterations, delay_s=delay_s,
+                                 adapt_valves=adapt_valves,
+                                 control_track_weight=control_track_weight)
     dt = 1.0 / rate_hz
     res = run_monte_carlo(task, sol, controller, controller_name, config, samples, seed, dt)
     timing = time_ticks(controller, task.ocp.x0, res.extra["ys_first"], dt, timed_ticks)
     res.extra["settings"] = {"rate_hz": rate_hz, "horizon_s": horizon_s, "seed": seed,
                              "iterations_per_tick": iterations,
-                             "delay_compensation_ms": 1e3 * delay_s}
+                             "delay_compensation_ms": 1e3 * delay_s,
+                             "adapt_valves": adapt_valves,
+                             "control_track_weight": control_track_weight}
     return Study(task=task, solution=sol, result=res, timing=timing, config=config)

@@ -36,25 +36,32 @@ class ValveParams(eqx.Module):
         max_wn_rad_s: cap on eq. 3.3's natural frequency, rad/s [choice, default 100]. The
             converter has a bandwidth of its own (the thesis quotes up to 5 Hz at 75 cm^3), and
             near the braid's full stretch the volume tends to 0, where eq. 3.3 would diverge.
+        flow_scale: ``()`` or ``(2n,)`` dimensionless factor on ``fv`` per muscle (default 1):
+            the effective flow constant is ``fv * flow_scale``. An array leaf, so a controller
+            can change it every tick without recompiling (online valve adaptation,
+            :mod:`artmuscle.control.flow_adaptation`); the constant-``wn`` option ignores it.
     """
 
     flow_constant_cm3_s: float = eqx.field(static=True, default=380.0)
     constant_wn_rad_s: float | None = eqx.field(static=True, default=None)
     max_wn_rad_s: float = eqx.field(static=True, default=100.0)
+    flow_scale: Array = eqx.field(converter=jnp.asarray, default=1.0)
 
 
 def natural_frequency(volume_m3: ArrayLike, v: ValveParams) -> Array:
-    """Natural frequency ``wn = 2 pi fv / V`` (eq. 3.3), rad/s, V given in m^3.
+    """Natural frequency ``wn = 2 pi fv s / V`` (eq. 3.3), rad/s, V given in m^3.
 
-    Capped at ``v.max_wn_rad_s`` (smoothly differentiable away from the cap; the volume is
-    floored before the division so gradients stay finite). Returns the constant option when
+    ``s = v.flow_scale`` (1 unless adapted). Capped at ``v.max_wn_rad_s`` (smoothly
+    differentiable away from the cap; the volume is floored before the division so gradients
+    stay finite). Returns the constant option when
     ``v.constant_wn_rad_s`` is set.
     """
     volume_cm3 = jnp.asarray(volume_m3) * 1.0e6
     if v.constant_wn_rad_s is not None:
         return jnp.full_like(volume_cm3, v.constant_wn_rad_s)
-    min_volume_cm3 = 2.0 * jnp.pi * v.flow_constant_cm3_s / v.max_wn_rad_s
-    return 2.0 * jnp.pi * v.flow_constant_cm3_s / jnp.maximum(volume_cm3, min_volume_cm3)
+    fv = v.flow_constant_cm3_s * v.flow_scale
+    min_volume_cm3 = 2.0 * jnp.pi * fv / v.max_wn_rad_s
+    return 2.0 * jnp.pi * fv / jnp.maximum(volume_cm3, min_volume_cm3)
 
 
 def pressure_acceleration(pressure_pa: ArrayLike, pressure_rate_pa_s: ArrayLike,

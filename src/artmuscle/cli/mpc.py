@@ -42,13 +42,21 @@ DelayOption = typer.Option(0.0, "--delay-ms",
                                 "nominal preset's valves lag 20 ms).")
 
 
+AdaptOption = typer.Option(False, "--adapt-valves",
+                           help="MPC: estimate each valve's flow constant online from the "
+                                "measured pressures and plan on the adapted model.")
+ControlWeightOption = typer.Option(1.0, "--control-weight",
+                                   help="MPC: weight of |u - u*|^2 in the window cost, 1/bar^2 "
+                                        "(lower: freer to re-plan; docs/mpc.md).")
+
+
 def register(app: typer.Typer) -> None:
     app.add_typer(mpc_app)
 
 
 def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: int,
          rate_hz: float, horizon_s: float, seed: int, out: Path | None, json_out: bool,
-         delay_ms: float) -> None:
+         delay_ms: float, adapt_valves: bool = False, control_weight: float = 1.0) -> None:
     def go() -> None:
         from artmuscle.config import load_robot
         from artmuscle.control.mpc import CONTROLLERS
@@ -65,8 +73,12 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
         check_range("--delay-ms", delay_ms, 0.0, 200.0, unit="ms")
-        if delay_ms > 0.0 and controller != "mpc":
-            err_console.print(f"warning: --delay-ms is ignored by --controller {controller}")
+        check_range("--control-weight", control_weight, 0.0, 1e6, unit="1/bar^2")
+        mpc_only = {"--delay-ms": delay_ms > 0.0, "--adapt-valves": adapt_valves,
+                    "--control-weight": control_weight != 1.0}
+        for flag, given in mpc_only.items():
+            if given and controller != "mpc":
+                err_console.print(f"warning: {flag} is ignored by --controller {controller}")
         cfg = load_mismatch(mismatch)
         out_dir = prepare_out(out)
         arm = load_robot(robot)
@@ -77,7 +89,8 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         if not json_out:
             err_console.print(f"running {controller} on {samples} '{cfg.name}' plants ...")
         study = run_study(task, sol, controller, cfg, samples=samples, seed=seed,
-                          rate_hz=rate_hz, horizon_s=horizon_s, delay_s=1e-3 * delay_ms)
+                          rate_hz=rate_hz, horizon_s=horizon_s, delay_s=1e-3 * delay_ms,
+                          adapt_valves=adapt_valves, control_track_weight=control_weight)
         doc = study.summary()
         if out_dir is not None:
             doc["plot_png"] = str(plot_spread(
@@ -99,22 +112,24 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
 def reach(robot: str = RobotOption, controller: str = ControllerOption,
           mismatch: str = MismatchOption, samples: int = SamplesOption,
           rate_hz: float = RateOption, horizon_s: float = HorizonOption,
-          seed: int = SeedOption, delay_ms: float = DelayOption, out: Path | None = OutOption,
-          json_out: bool = JsonOption) -> None:
+          seed: int = SeedOption, delay_ms: float = DelayOption,
+          adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
+          out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
     """Reach (thesis task 1); metric: final angle error |q(T) - q_ref|, rad."""
     _run("reach", robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-         json_out, delay_ms)
+         json_out, delay_ms, adapt_valves, control_weight)
 
 
 @mpc_app.command("throw")
 def throw(robot: str = RobotOption, controller: str = ControllerOption,
           mismatch: str = MismatchOption, samples: int = SamplesOption,
           rate_hz: float = RateOption, horizon_s: float = HorizonOption,
-          seed: int = SeedOption, delay_ms: float = DelayOption, out: Path | None = OutOption,
-          json_out: bool = JsonOption) -> None:
+          seed: int = SeedOption, delay_ms: float = DelayOption,
+          adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
+          out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
     """Throw (thesis task 4); metric: throw distance, m (thesis: 3 m predicted, 2.3 m real)."""
     _run("throw", robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-         json_out, delay_ms)
+         json_out, delay_ms, adapt_valves, control_weight)
 
 
 @mpc_app.command("max-ee-speed")
@@ -122,7 +137,8 @@ def max_ee_speed(robot: str = RobotOption, controller: str = ControllerOption,
                  mismatch: str = MismatchOption, samples: int = SamplesOption,
                  rate_hz: float = RateOption, horizon_s: float = HorizonOption,
                  seed: int = SeedOption, delay_ms: float = DelayOption,
+                 adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
                  out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
     """Maximum hand speed (thesis task 3); metric: |v_ee(T)|, m/s."""
     _run("max-ee-speed", robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-         json_out, delay_ms)
+         json_out, delay_ms, adapt_valves, control_weight)

@@ -19,7 +19,9 @@ task's problem works in **bar** (Case II: 2n pressures; Case I: one ``dP`` per j
   steps left to ``T``, ``c``; a step with ``c <= 0`` is frozen (``x' = x``) and only
   regularises ``u``. If a solve fails (non-finite cost or the regularisation limit), the
   controller keeps the shifted last good plan and counts the failure in its state
-  (:class:`MPCState`).
+  (:class:`MPCState`). Options: compensation of a known command delay (``delay_s``) and
+  online adaptation of the valves' flow constants (``adapt_valves``,
+  :mod:`~artmuscle.control.flow_adaptation`).
 
 Shapes: ``x (nx,) = [q, dq, P, dP]``, window controls ``(H_steps, nu)`` in bar.
 """
@@ -31,7 +33,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arm import Arm
 from artmuscle.control.base import Controller
+from artmuscle.control.flow_adaptation import FlowAdaptation, FlowAdaptationState
 from artmuscle.errors import InputError, check_range
 from artmuscle.ocp import OptimalControlProblem, RK4Discretisation, Solution, WeightedSum
 from artmuscle.ocp.costs import CostTerm
@@ -268,6 +272,8 @@ class MPCState(eqx.Module):
         iterations: iLQR iterations summed over all ticks.
         pending_pa: ``(d, 2n)`` commands sent but not yet acting (delay compensation, oldest
             first), Pa; ``d = 0`` without it.
+        valves: the valve flow-scale estimate (:mod:`~artmuscle.control.flow_adaptation`),
+            ``None`` without adaptation.
     """
 
     us: Array
@@ -277,6 +283,7 @@ class MPCState(eqx.Module):
     last_status: Array
     iterations: Array
     pending_pa: Array
+    valves: FlowAdaptationState | None = None
 
 
 class RecedingHorizonILQR(Controller):
@@ -295,6 +302,9 @@ class RecedingHorizonILQR(Controller):
             tick first predicts, on the nominal model, the state ``d`` ticks ahead under the
             ``d`` commands already sent, and plans from there: the command it returns acts
             then (delay compensation; 0 = none).
+        adaptation: online valve adaptation (``None``: off). Each tick first updates the
+            per-muscle ``fv`` estimate from the measured pressures, then predicts and plans
+            on the model with the estimated valves.
     """
 
     ocp: OptimalControlProblem
@@ -304,15 +314,17 @@ class RecedingHorizonILQR(Controller):
     total_steps: int = eqx.field(static=True)
     dt_s: float = eqx.field(static=True)
     delay_steps: int = eqx.field(static=True, default=0)
+    adaptation: FlowAdaptation | None = None
 
     @staticmethod
     def from_solution(task: Task, sol: Solution, *, horizon_s: float = 0.5,
                       rate_hz: float = 100.0, iterations: int = 1, track_weight: float = 0.01,
                       terminal_track_weight: float = 0.1, control_track_weight: float = 1.0,
-                      alphas: ArrayLike = (1.0, 0.5, 0.25, 0.1), delay_s: float = 0.0
-                      ) -> RecedingHorizonILQR:
+                      alphas: ArrayLike = (1.0, 0.5, 0.25, 0.1), delay_s: float = 0.0,
+                      adapt_valves: bool = False) -> RecedingHorizonILQR:
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
         check_range("--delay-ms", 1e3 * delay_s, 0.0, 200.0, unit="ms")
+        check_range("--control-weight", control_track_weight, 0.0, 1e6, unit="1/bar^2")
         ocp, us_plan, total = window_problem(task, sol, horizon_s=horizon_s, rate_hz=rate_hz,
                                              track_weight=track_weight,
                                              terminal_track_weight=terminal_track_weight,
@@ -320,8 +332,9 @@ class RecedingHorizonILQR(Controller):
         settings = ILQRSettings(int(check_range("iterations", iterations, 1, 50)),
                                 alphas=alphas, mu0=1e-4, qp_iters=3, qp_line_search=8,
                                 relinearise_last=False)
+        adaptation = (FlowAdaptation(task.arm, 1.0 / rate_hz) if adapt_valves else None)
         return RecedingHorizonILQR(ocp, us_plan, settings, task.plant, total, 1.0 / rate_hz,
-                                   round(delay_s * rate_hz))
+                                   round(delay_s * rate_hz), adaptation)
 
     @property
     def horizon_steps(self) -> int:
@@ -334,25 +347,31 @@ class RecedingHorizonILQR(Controller):
         pending = jnp.tile(self.plant.arm.split_state(x0)[2], (d, 1))
         return MPCState(us=self.us_plan[d:d + self.ocp.N], tick=z, failures=z,
                         last_failure_tick=z - 1, last_status=z, iterations=z,
-                        pending_pa=pending)
+                        pending_pa=pending,
+                        valves=None if self.adaptation is None else self.adaptation.init(x0))
 
-    def _predict(self, x: Array, pending_pa: Array) -> Array:
-        """The nominal state after the commands already sent (``delay_steps`` ticks)."""
+    def _predict(self, arm: Arm, x: Array, pending_pa: Array) -> Array:
+        """The model's state after the commands already sent (``delay_steps`` ticks)."""
         def step(xi, p):
-            return self.plant.arm.step(xi, p, self.dt_s), None
+            return arm.step(xi, p, self.dt_s), None
 
         return jax.lax.scan(step, x, pending_pa)[0] if self.delay_steps else x
 
     def __call__(self, t, x, cstate: MPCState):
         k = cstate.tick
         d = self.delay_steps
+        valves, arm, window = cstate.valves, self.plant.arm, self.ocp
+        if self.adaptation is not None:
+            valves = self.adaptation.update(valves, x)
+            arm = self.adaptation.adapted(arm, valves)
+            window = eqx.tree_at(lambda o: o.dynamics.step.continuous.arm, window, arm)
         # warm start: the last plan shifted by one step, its tail from the nominal plan
         shifted = jnp.concatenate([cstate.us[1:],
                                    self._plan_at(k + d + self.ocp.N - 1)[None]])
         warm = jnp.where(k == 0, cstate.us, shifted)
         c = jnp.asarray(self.total_steps, dtype=x.dtype) - k - d
-        x_plan = self._predict(x, cstate.pending_pa)
-        ocp = eqx.tree_at(lambda o: o.x0, self.ocp, jnp.concatenate([x_plan, c[None]]))
+        x_plan = self._predict(arm, x, cstate.pending_pa)
+        ocp = eqx.tree_at(lambda o: o.x0, window, jnp.concatenate([x_plan, c[None]]))
         sol = solve_traceable(ocp, warm, self.settings)
         failed = ((~jnp.isfinite(sol.cost)) | (~jnp.all(jnp.isfinite(sol.us)))
                   | (sol.status == RESULTS.regularisation_exceeded)
@@ -360,12 +379,15 @@ class RecedingHorizonILQR(Controller):
         us = jnp.where(failed, warm, sol.us)
         status = RESULTS.where(failed, RESULTS.regularisation_exceeded, sol.status)
         command = _clamp_pa(self.plant, self.plant.pressures_pa(us[0]))
+        if self.adaptation is not None:
+            # the command acting until the next measurement: the oldest one pending, if any
+            valves = self.adaptation.record(valves, cstate.pending_pa[0] if d else command)
         new = MPCState(us=us, tick=k + 1, failures=cstate.failures + failed.astype(jnp.int32),
                        last_failure_tick=jnp.where(failed, k, cstate.last_failure_tick),
                        last_status=status._value, iterations=cstate.iterations
                        + sol.iterations.astype(jnp.int32),
                        pending_pa=jnp.concatenate([cstate.pending_pa[1:], command[None]])
-                       if d else cstate.pending_pa)
+                       if d else cstate.pending_pa, valves=valves)
         return command, new
 
     def _plan_at(self, i: Array) -> Array:
@@ -373,10 +395,11 @@ class RecedingHorizonILQR(Controller):
 
 
 def make_controller(kind: str, task: Task, sol: Solution, *, horizon_s: float = 0.5,
-                    rate_hz: float = 100.0, iterations: int = 1, delay_s: float = 0.0
+                    rate_hz: float = 100.0, iterations: int = 1, delay_s: float = 0.0,
+                    adapt_valves: bool = False, control_track_weight: float = 1.0
                     ) -> Controller:
-    """One of :data:`CONTROLLERS` for a solved task (``rate_hz``/``horizon_s``/``delay_s``:
-    MPC only)."""
+    """One of :data:`CONTROLLERS` for a solved task (the keyword options are the MPC's, see
+    :meth:`RecedingHorizonILQR.from_solution`)."""
     if kind == "open-loop":
         return OpenLoopReplay.from_solution(task, sol)
     if kind == "feedback":
@@ -384,5 +407,6 @@ def make_controller(kind: str, task: Task, sol: Solution, *, horizon_s: float = 
     if kind == "mpc":
         return RecedingHorizonILQR.from_solution(task, sol, horizon_s=horizon_s,
                                                  rate_hz=rate_hz, iterations=iterations,
-                                                 delay_s=delay_s)
+                                                 delay_s=delay_s, adapt_valves=adapt_valves,
+                                                 control_track_weight=control_track_weight)
     raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}; got {kind!r}")
