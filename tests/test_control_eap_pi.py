@@ -1,5 +1,7 @@
 """Saturated PI on the bending actuator: tuning rules, saturation, anti-windup, Table 2.2."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -101,6 +103,33 @@ def test_anti_windup_recovers_faster_than_windup():
     # wind-up keeps the voltage at the limit well after the target change
     u_none = np.asarray(runs["none"].u_v)[after]
     assert u_none[:200].min() > 1.99
+
+
+def test_fig_2_7_the_non_linear_model_is_faster_than_the_mean_linear_one():
+    """Thesis 2.3.1 (Fig. 2.7, no voltage limit): the linear gains (8.1, 10.65) on the mean
+    linear model give "a bit more than 2 s" with "a bit more than 5 %" overshoot; on the
+    non-linear model the overshoot is "negligible" and the response time "divided by more
+    than 2" (measured: 2.42 s / 6.6 % and 0.71 s / 1.9 %)."""
+    unlimited = dataclasses.replace(P, voltage_limit_v=jnp.asarray(1e3))
+    mean_linear = eap.linear_eap(2.2e-3, 3.7, voltage_limit_v=1e3)
+    lin, non = (pi.step_experiment(p, 1e-3, 8.1e3, 10.65e3, duration_s=20.0)
+                for p in (mean_linear, unlimited))
+    assert 2.0 < float(lin.response_time_s) < 3.0 and 5.0 < float(lin.overshoot_pct) < 8.0
+    assert float(non.response_time_s) < 0.5 * float(lin.response_time_s)
+    assert float(non.overshoot_pct) < 2.5
+
+
+def test_table_2_1_low_voltage_plant_is_underdamped_under_the_step_gains():
+    """Why Table 2.2's 2 s without overshoot for small steps is not reproducible from Table
+    2.1: its linear low-voltage part under (kP, kI) = (1, 2) has damping 0.32, while the
+    thesis's own late-time analysis (2.10) predicts the first-order 3 (1 + k kP)/(k kI)."""
+    z = pi.linear_closed_loop_damping(2.5e-3, 6.0, 1e3, 2e3)
+    assert z == pytest.approx(3.5 / (2.0 * np.sqrt(30.0)))
+    roots = np.roots([6.0, 3.5, 5.0])
+    assert np.all(np.abs(roots.imag) > 0)                          # complex: it overshoots
+    assert 3.0 * 3.5 / 5.0 == pytest.approx(2.1)                   # (2.10): Table 2.2's ~2 s
+    with pytest.raises(InputError, match="ki"):
+        pi.linear_closed_loop_damping(2.5e-3, 6.0, 1e3, 0.0)
 
 
 def test_table_2_2_shape():

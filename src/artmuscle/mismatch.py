@@ -102,14 +102,15 @@ class MismatchConfig(BaseModel):
 
 
 #: The presets. ``nominal`` is calibrated so that the thesis throw, replayed open loop,
-#: loses about a quarter of its predicted distance (docs/mpc.md); ``severe`` is a hard
-#: perturbation for the bounds and robustness checks.
+#: loses about the thesis's share of its predicted distance (24 % on 64 samples; thesis 3 m
+#: predicted, 2.3 m measured: 23 %; docs/mpc.md); ``severe`` is a hard perturbation for the
+#: bounds and robustness checks.
 PRESETS: dict[str, MismatchConfig] = {
     "none": MismatchConfig(name="none"),
     "nominal": MismatchConfig(
         name="nominal", parameter_rel_std=0.05, hysteresis_dry_force_n=4.0,
         hysteresis_force_per_bar_n=3.0, hysteresis_yield_contraction=0.004,
-        joint_dry_friction_nm=0.05, valve_delay_s=0.02, valve_flow_scale=0.8,
+        joint_dry_friction_nm=0.05, valve_delay_s=0.02, valve_flow_scale=0.85,
         angle_noise_std_deg=0.05, angle_quantum_deg=0.05, velocity_noise_std_deg_s=1.0,
         pressure_noise_std_bar=0.01, command_quantisation=True),
     "severe": MismatchConfig(

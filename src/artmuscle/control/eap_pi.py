@@ -444,6 +444,22 @@ def linear_pi_gains(gain_m_per_v: float, time_constant_s: float, response_time_s
     return PIGains(kp, c * c * T / (k * Tr * Tr))
 
 
+def linear_closed_loop_damping(gain_m_per_v: float, time_constant_s: float,
+                               kp_v_per_m: float, ki_v_per_m_s: float) -> float:
+    """Damping ``z`` of (2.4), the PI ``(kP, kI)`` around the first order ``k / (1 + T s)``.
+
+    ``T s^2 + (1 + k kP) s + k kI = 0`` gives ``z = (1 + k kP) / (2 sqrt(T k kI))``. With the
+    low-voltage row of Table 2.1 (``k = 2.5 mm/V``, ``T = 6 s``) and the thesis's step gains
+    ``(1, 2)``, ``z = 0.32``: the identified model itself predicts overshoot for steps that
+    stay at low voltage (docs/feedback_control.md).
+    """
+    k = check_range("gain_m_per_v", gain_m_per_v, 0.0, None, low_open=True, unit="m/V")
+    T = check_range("time_constant_s", time_constant_s, 0.0, None, low_open=True, unit="s")
+    check_gains(kp_v_per_m, ki_v_per_m_s)
+    check_range("ki_v_per_m_s", ki_v_per_m_s, 0.0, None, low_open=True, unit="V/(m s)")
+    return (1.0 + k * kp_v_per_m) / (2.0 * math.sqrt(T * k * ki_v_per_m_s))
+
+
 def saturation_aware_kp(u_limit_v: float, reference_m: float) -> float:
     """Eq. (2.7): ``kP = ulim / xref`` (V/m), the command just reaching ``ulim`` at ``t = 0``."""
     check_range("u_limit_v", u_limit_v, 0.0, None, low_open=True, unit="V")
