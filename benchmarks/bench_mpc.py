@@ -6,7 +6,10 @@ that they share the machine's load:
 
 - baseline ``feedback``: replay + iLQR gains (one matrix-vector product per tick);
 - baseline ``rollout``: one RK4 rollout of the MPC window (the floor of any shooting solver);
-- ``mpc``: receding-horizon iLQR, 1 iteration per tick, 0.5 s at 200 Hz (and at 100 Hz);
+- ``mpc``: receding-horizon iLQR, 1 iteration per tick, 0.5 s at 200 Hz (and 0.5 s and 1 s
+  at 100 Hz);
+- ``mpc+adapt``: the same with online valve adaptation and 20 ms delay compensation (the
+  settings of the throw study in docs/mpc.md);
 - the same on the 7-DoF arm.
 
 The plan tracked is the rollout of each task's default guess (the per-tick work does not
@@ -41,7 +44,8 @@ def _window_rollout(ocp, us):
     return ocp.rollout(us)[-1]
 
 
-def bench_robot(robot: str, ticks: int, configs: list[tuple[float, float]]) -> list[dict]:
+def bench_robot(robot: str, ticks: int, configs: list[tuple[float, float]],
+                adapted: bool = False) -> list[dict]:
     import equinox as eqx
     import jax
     import jax.numpy as jnp
@@ -96,6 +100,10 @@ def bench_robot(robot: str, ticks: int, configs: list[tuple[float, float]]) -> l
               _time_calls(lambda k, o=ocp, u=us_w: roll(o, u), 50))
         mpc = RecedingHorizonILQR.from_solution(task, plan, horizon_s=horizon, rate_hz=rate)
         stats("mpc", rate, horizon, ocp.N, run_loop(mpc, 1.0 / rate))
+        if adapted:
+            mpc = RecedingHorizonILQR.from_solution(task, plan, horizon_s=horizon, rate_hz=rate,
+                                                    delay_s=0.02, adapt_valves=True)
+            stats("mpc+adapt", rate, horizon, ocp.N, run_loop(mpc, 1.0 / rate))
     return rows
 
 
@@ -108,7 +116,8 @@ def main() -> None:
     artmuscle.setup()
     import jax
 
-    rows = bench_robot("thesis_arm_2dof", args.ticks, [(200.0, 0.5), (100.0, 0.5)])
+    rows = bench_robot("thesis_arm_2dof", args.ticks, [(200.0, 0.5), (100.0, 0.5), (100.0, 1.0)],
+                       adapted=True)
     if not args.skip_7dof:
         rows += bench_robot("thesis_arm_7dof", min(args.ticks, 60), [(200.0, 0.5)])
     hdr = (f"{'robot':<16} {'controller':<10} {'rate':>6} {'H (s)':>6} {'steps':>5} "

@@ -32,6 +32,7 @@ def _last_json(text: str) -> dict:
     (["reach", "--rate-hz", "0"], "--rate-hz"),
     (["throw", "--horizon-s", "-1"], "--horizon-s"),
     (["reach", "--delay-ms", "-5"], "--delay-ms"),
+    (["throw", "--control-weight", "-1"], "--control-weight"),
 ])
 def test_bad_input_exits_2_naming_the_flag(args, flag):
     result = CliRunner().invoke(app, ["mpc", *args, "--json"])
@@ -70,3 +71,17 @@ def test_json_contract_without_mismatch(tmp_path):
     assert doc["p99_tick_ms"] >= doc["mean_tick_ms"] * 0.5 > 0
     assert (tmp_path / "summary.json").exists()
     assert (tmp_path / "mpc_max-ee-speed_feedback.png").exists()
+
+
+@pytest.mark.slow
+def test_adapt_valves_reports_the_estimate():
+    """MPC with --adapt-valves on the model itself: the estimate stays at 1 and is reported."""
+    result = CliRunner().invoke(app, [
+        "mpc", "max-ee-speed", "--controller", "mpc", "--mismatch", "none", "--samples", "1",
+        "--rate-hz", "100", "--horizon-s", "0.2", "--adapt-valves", "--control-weight", "0.01",
+        "--json"])
+    assert result.exit_code == 0, result.output
+    doc = _last_json(_stdout(result))
+    assert doc["adapt_valves"] is True and doc["control_track_weight"] == 0.01
+    assert doc["valve_scale_estimate_mean"] == pytest.approx([1.0] * 4, abs=0.01)
+    assert doc["task_metric_mean"] == pytest.approx(doc["nominal_metric"], rel=0.02)

@@ -123,11 +123,13 @@ def test_table_2_1_low_voltage_plant_is_underdamped_under_the_step_gains():
     """Why Table 2.2's 2 s without overshoot for small steps is not reproducible from Table
     2.1: its linear low-voltage part under (kP, kI) = (1, 2) has damping 0.32, while the
     thesis's own late-time analysis (2.10) predicts the first-order 3 (1 + k kP)/(k kI)."""
-    z = pi.linear_closed_loop_damping(2.5e-3, 6.0, 1e3, 2e3)
-    assert z == pytest.approx(3.5 / (2.0 * np.sqrt(30.0)))
-    roots = np.roots([6.0, 3.5, 5.0])
-    assert np.all(np.abs(roots.imag) > 0)                          # complex: it overshoots
-    assert 3.0 * 3.5 / 5.0 == pytest.approx(2.1)                   # (2.10): Table 2.2's ~2 s
+    k, T, kp, ki = 2.5e-3, 6.0, 1e3, 2e3
+    z = pi.linear_closed_loop_damping(k, T, kp, ki)
+    roots = np.roots([T, 1.0 + k * kp, k * ki])                  # (2.4)
+    assert z == pytest.approx(-roots[0].real / abs(roots[0]))     # z = cos of the pole angle
+    assert z == pytest.approx(0.32, abs=0.005) and np.all(roots.imag != 0)   # it overshoots
+    # the same gains on the faster high-voltage plant (T = 2.1 s, k = 1.75 mm/V): still < 1
+    assert pi.linear_closed_loop_damping(1.75e-3, 2.1, kp, ki) < 1.0
     with pytest.raises(InputError, match="ki"):
         pi.linear_closed_loop_damping(2.5e-3, 6.0, 1e3, 0.0)
 

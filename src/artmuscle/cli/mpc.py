@@ -79,6 +79,10 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         for flag, given in mpc_only.items():
             if given and controller != "mpc":
                 err_console.print(f"warning: {flag} is ignored by --controller {controller}")
+        if adapt_valves and delay_ms == 0.0 and controller == "mpc":
+            err_console.print("warning: --adapt-valves takes each command to act at once "
+                              "(--delay-ms 0); on valves with a delay the estimate is biased "
+                              "low (docs/mpc.md)")
         cfg = load_mismatch(mismatch)
         out_dir = prepare_out(out)
         arm = load_robot(robot)
