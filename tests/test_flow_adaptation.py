@@ -13,6 +13,7 @@ from artmuscle.arm import static_equilibrium
 from artmuscle.config import load_robot
 from artmuscle.control.base import Controller
 from artmuscle.control.flow_adaptation import FlowAdaptation
+from artmuscle.errors import InputError
 from artmuscle.valve import PA_PER_BAR
 
 DT_S = 0.01
@@ -107,7 +108,9 @@ def test_adapted_arm_uses_the_estimate(arm):
 
 
 def test_bad_settings(arm):
-    with pytest.raises(ValueError, match="scale_min"):
+    with pytest.raises(InputError, match="scale_min"):
         FlowAdaptation(arm, DT_S, scale_min=1.5)
-    with pytest.raises(Exception, match="dt_s"):
+    with pytest.raises(InputError, match="scale_max"):
+        FlowAdaptation(arm, DT_S, scale_max=0.9)
+    with pytest.raises(InputError, match="dt_s"):
         FlowAdaptation(arm, 0.0)

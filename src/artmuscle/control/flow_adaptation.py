@@ -109,9 +109,9 @@ class FlowAdaptation(eqx.Module):
         check_range("pressure_noise_pa", self.pressure_noise_pa, 0.0, None, low_open=True,
                     unit="Pa")
         check_range("prior_std", self.prior_std, 0.0, 10.0, low_open=True)
-        if not 0.0 < self.scale_min < 1.0 < self.scale_max:
-            raise ValueError(f"flow adaptation: need 0 < scale_min < 1 < scale_max; got "
-                             f"{self.scale_min}, {self.scale_max}")
+        check_range("scale_min", self.scale_min, 0.0, 1.0, low_open=True, high_open=True)
+        check_range("scale_max", self.scale_max, 1.0, None, low_open=True)
+        check_range("excitation_threshold", self.excitation_threshold, 0.0, None)
 
     def init(self, x0: Array) -> FlowAdaptationState:
         """The prior at the initial state ``x0`` ``(6n,)``: its pressures, the model's scale."""

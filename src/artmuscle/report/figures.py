@@ -86,7 +86,8 @@ def plot_task(path: Path, ts: np.ndarray, xs: np.ndarray, pdes_pa: np.ndarray,
     axes[3].set_xlabel("time (s)")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=2, loc="best")
+        if ax.get_legend_handles_labels()[0]:  # the hand-speed axis has no labelled line
+            ax.legend(fontsize=7, ncol=2, loc="best")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
