@@ -87,11 +87,10 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         out_dir = prepare_out(out)
         arm = load_robot(robot)
         task = make_task(task_name, arm)
-        if not json_out:
-            err_console.print(f"solving {task_name} on the nominal model ...")
+        # stage messages go to stderr, also under --json (the Monte-Carlo takes minutes)
+        err_console.print(f"solving {task_name} on the nominal model ...")
         sol = solve(task.ocp, task.us0, max_iter=200)
-        if not json_out:
-            err_console.print(f"running {controller} on {samples} '{cfg.name}' plants ...")
+        err_console.print(f"running {controller} on {samples} '{cfg.name}' plants, one batch ...")
         study = run_study(task, sol, controller, cfg, samples=samples, seed=seed,
                           rate_hz=rate_hz, horizon_s=horizon_s, delay_s=1e-3 * delay_ms,
                           adapt_valves=adapt_valves, control_track_weight=control_weight)
