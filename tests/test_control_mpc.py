@@ -85,10 +85,13 @@ def test_no_mismatch_reproduces_the_nominal_solution(solved, kind, options):
 
 
 @pytest.mark.slow
-def test_mpc_falls_back_to_the_last_good_plan(solved):
-    """A NaN measurement makes the solve fail: the shifted plan is used and logged."""
+@pytest.mark.parametrize("adapt", [False, True])
+def test_mpc_falls_back_to_the_last_good_plan(solved, adapt):
+    """A NaN measurement makes the solve fail: the shifted plan is used and logged (and,
+    with valve adaptation, the estimate is left as it was)."""
     task, sol = solved
-    ctrl = mpc.RecedingHorizonILQR.from_solution(task, sol, horizon_s=0.2, rate_hz=100.0)
+    ctrl = mpc.RecedingHorizonILQR.from_solution(task, sol, horizon_s=0.2, rate_hz=100.0,
+                                                 adapt_valves=adapt)
     step = eqx.filter_jit(type(ctrl).__call__)
     cs = ctrl.init(task.ocp.x0)
     _, cs = step(ctrl, jnp.asarray(0.0), sol.xs[0], cs)
@@ -103,6 +106,8 @@ def test_mpc_falls_back_to_the_last_good_plan(solved):
     u2, cs = step(ctrl, jnp.asarray(0.02), sol.xs[2], cs)
     assert int(cs.failures) == 1 and int(cs.tick) == 3  # recovered: no new failure
     assert np.all(np.isfinite(np.asarray(u2)))
+    if adapt:
+        assert np.all(np.isfinite(np.asarray(cs.valves.mean)))
     assert int(cs.iterations) > iterations_before
 
 

@@ -114,3 +114,15 @@ def test_bad_settings(arm):
         FlowAdaptation(arm, DT_S, scale_max=0.9)
     with pytest.raises(InputError, match="dt_s"):
         FlowAdaptation(arm, 0.0)
+
+
+def test_a_non_finite_reading_is_skipped(arm):
+    """A sensor fault (NaN) must not poison the estimate the MPC plans with."""
+    ys, us = _record(arm, mm.MismatchConfig(valve_flow_scale=0.6), ticks=60)
+    est = FlowAdaptation(arm, DT_S)
+    _, st = _run_estimator(arm, ys[:50], us[:50], est)
+    bad = eqx.filter_jit(FlowAdaptation.update)(est, st, jnp.asarray(ys[50]).at[4].set(jnp.nan))
+    np.testing.assert_array_equal(bad.mean, st.mean)
+    assert int(bad.updates) == int(st.updates)
+    good = eqx.filter_jit(FlowAdaptation.update)(est, st, jnp.asarray(ys[50]))
+    assert np.all(np.isfinite(np.asarray(good.mean))) and int(good.updates) == int(st.updates) + 1

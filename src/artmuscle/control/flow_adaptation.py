@@ -151,7 +151,9 @@ class FlowAdaptation(eqx.Module):
     def update(self, st: FlowAdaptationState, y: Array) -> FlowAdaptationState:
         """Fold in the measurement ``y`` ``(6n,)`` taken one tick after the previous one.
 
-        Does not record the next command: call :meth:`record` once it is known.
+        Does not record the next command: call :meth:`record` once it is known. A reading
+        with a non-finite entry leaves the estimate as it was (counted in ``updates`` only
+        when used).
         """
         m = st.mean.shape[0]
         q1, _, p_meas, _ = self.arm.split_state(y)
@@ -178,10 +180,12 @@ class FlowAdaptation(eqx.Module):
                + r * gain[:, :, None] * gain[:, None, :])  # Joseph form: any gain
         mean = mean.at[:, 2].set(jnp.clip(mean[:, 2], self.scale_min, self.scale_max))
         cov = cov.at[:, 2, 2].min(self.prior_std**2)
-        go = st.started
+        # a non-finite reading (a sensor fault) or update is skipped: it must not poison s
+        go = st.started & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(mean))
         return FlowAdaptationState(
             mean=jnp.where(go, mean, st.mean), covariance=jnp.where(go, cov, st.covariance),
-            last_q=q1, acting_pa=st.acting_pa, started=st.started,
+            last_q=jnp.where(jnp.all(jnp.isfinite(q1)), q1, st.last_q),
+            acting_pa=st.acting_pa, started=st.started,
             updates=st.updates + go.astype(jnp.int32))
 
     def record(self, st: FlowAdaptationState, acting_pa: Array) -> FlowAdaptationState:
