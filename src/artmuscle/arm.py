@@ -158,8 +158,8 @@ class Arm(eqx.Module):
         n = self.n_joints
         q, dq, p, dp = self.split_state(x)
 
-        (a_q, a_dq, a_p), ddq = _jacobians_and_value(self.joint_accelerations, q, dq, p)
-        (dwn_dq,), wn = _jacobians_and_value(self.natural_frequencies, q)  # (2n, n), (2n,)
+        (a_q, a_dq, a_p), ddq = jacobians_and_value(self.joint_accelerations, q, dq, p)
+        (dwn_dq,), wn = jacobians_and_value(self.natural_frequencies, q)  # (2n, n), (2n,)
         ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
         # ddP = wn^2 (Pdes - P) - 2 wn dP
         dddp_dwn = 2.0 * wn * (pressure_des_pa - p) - 2.0 * dp
@@ -193,7 +193,7 @@ class Arm(eqx.Module):
         return chain_mod.gravity_torque(self.chain, q)
 
 
-def _jacobians_and_value(fn: Callable[..., Array], *args: Array
+def jacobians_and_value(fn: Callable[..., Array], *args: Array
                          ) -> tuple[tuple[Array, ...], Array]:
     """Forward-mode Jacobians of ``fn`` with respect to each argument, and its value, from
     one trace."""

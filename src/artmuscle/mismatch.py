@@ -248,7 +248,8 @@ def _build(arm: Arm, cfg: MismatchConfig, key: Array, random: bool) -> Mismatche
     true_arm = eqx.tree_at(lambda a: (a.joints.coulomb_friction_nm,
                                       a.joints.coulomb_velocity_rad_s), true_arm,
                            (tc, jnp.full(arm.n_joints, cfg.coulomb_velocity_rad_s)))
-    fv = arm.valve.flow_constant_cm3_s * cfg.valve_flow_scale * spread(k_fv, (m,))
+    fv = (arm.valve.flow_constant_cm3_s * arm.valve.flow_scale * cfg.valve_flow_scale
+          * spread(k_fv, (m,)))
     h = spread(k_h, (m,))
     dt = 1.0 / cfg.sensor_rate_hz
     return MismatchedPlant(

@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from artmuscle.arm import Arm
+from artmuscle.arm import Arm, jacobians_and_value, rk4
 from artmuscle.errors import check_range
 from artmuscle.valve import pressure_acceleration
 
@@ -132,20 +132,14 @@ class FlowAdaptation(eqx.Module):
         arm = eqx.tree_at(lambda a: a.valve.flow_scale, self.arm, mean[:, 2])
         h = self.dt_s / self.substeps
 
-        def rate(frac, z):
-            wn = arm.natural_frequencies(q0 + frac * (q1 - q0))
-            return jnp.stack([z[1], pressure_acceleration(z[0], z[1], pressure_des_pa, wn)])
+        def rate(t, z, p_des):
+            wn = arm.natural_frequencies(q0 + (t / self.dt_s) * (q1 - q0))
+            return jnp.stack([z[1], pressure_acceleration(z[0], z[1], p_des, wn)])
 
-        def rk4_step(z, i):
-            f0 = i / self.substeps
-            df = 1.0 / self.substeps
-            k1 = rate(f0, z)
-            k2 = rate(f0 + df / 2, z + h / 2 * k1)
-            k3 = rate(f0 + df / 2, z + h / 2 * k2)
-            k4 = rate(f0 + df, z + h * k3)
-            return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+        def substep(z, i):
+            return rk4(rate, i * h, z, pressure_des_pa, h), None
 
-        z, _ = jax.lax.scan(rk4_step, mean[:, :2].T, jnp.arange(self.substeps))
+        z, _ = jax.lax.scan(substep, mean[:, :2].T, jnp.arange(self.substeps))
         return jnp.concatenate([z.T, mean[:, 2:]], axis=1)
 
     def update(self, st: FlowAdaptationState, y: Array) -> FlowAdaptationState:
@@ -161,8 +155,8 @@ class FlowAdaptation(eqx.Module):
         def prop(flat):
             return self.propagate(flat.reshape(m, 3), st.last_q, q1, st.acting_pa).ravel()
 
-        mean = prop(st.mean.ravel()).reshape(m, 3)
-        jac = jax.jacfwd(prop)(st.mean.ravel()).reshape(m, 3, m, 3)
+        (jac,), mean = jacobians_and_value(prop, st.mean.ravel())  # one trace for both
+        mean, jac = mean.reshape(m, 3), jac.reshape(m, 3, m, 3)
         f = jax.vmap(lambda i: jac[i, :, i, :])(jnp.arange(m))  # the muscles are decoupled
         q_std = jnp.asarray([self.pressure_process_pa, self.rate_process_pa_s,
                              self.random_walk_per_sqrt_s * self.dt_s**0.5], dtype=y.dtype)
