@@ -28,11 +28,11 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from artmuscle.arm import static_equilibrium  # noqa: E402
 from artmuscle.config import load_robot  # noqa: E402
 from artmuscle.identify import write_native_log  # noqa: E402
+from artmuscle.model.arm import static_equilibrium  # noqa: E402
+from artmuscle.model.valve import ValveParams  # noqa: E402
 from artmuscle.simulate import rollout  # noqa: E402
-from artmuscle.valve import ValveParams  # noqa: E402
 
 
 def true_arm():

@@ -123,7 +123,7 @@ def main() -> None:
         "log": str(log),
     }
     try:
-        from artmuscle.identify.logs import read_log
+        from artmuscle.io.logs import read_log
 
         ml = read_log(str(log), arm.n_joints)
         doc["identify_read_log"] = {"samples": ml.n_samples, "dt_s": ml.dt_s}

@@ -69,9 +69,9 @@ def main() -> None:
     artmuscle.setup()
 
     from artmuscle.config import load_robot
-    from artmuscle.mismatch import config_summary, load_mismatch
-    from artmuscle.montecarlo import plot_spread, run_study
     from artmuscle.ocp.ilqr import solve
+    from artmuscle.robustness.mismatch import config_summary, load_mismatch
+    from artmuscle.robustness.montecarlo import plot_spread, run_study
     from artmuscle.tasks import make_task
 
     cfg = load_mismatch(args.mismatch)

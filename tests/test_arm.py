@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import chain as ch
-from artmuscle.arm import inverse_statics, static_equilibrium
 from artmuscle.config import load_robot
+from artmuscle.model import chain as ch
+from artmuscle.model.arm import inverse_statics, static_equilibrium
 
 ARM = load_robot("thesis_arm_2dof")
 
@@ -177,7 +177,7 @@ def test_rk4_stage_jacobians_equal_autodiff_of_the_step(robot, substeps):
 
 
 def test_rk4_is_the_classical_four_stage_step():
-    from artmuscle.arm import rk4
+    from artmuscle.model.arm import rk4
 
     def textbook(f, t, x, u, h):
         k1 = f(t, x, u)

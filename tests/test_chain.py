@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import chain as ch
-from artmuscle.arm import rk4
 from artmuscle.config import load_robot
-from artmuscle.mjcf import chain_to_mjcf
+from artmuscle.io.mjcf import chain_to_mjcf
+from artmuscle.model import chain as ch
+from artmuscle.model.arm import rk4
 
 L1, LC1, L2, LC2, M1, M2, I1, I2, G = 0.351, 0.125, 0.307, 0.178, 2.7, 2.6, 0.02, 0.0144, 9.81
 

@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import eap
 from artmuscle.control import eap_pi as pi
 from artmuscle.errors import InputError
+from artmuscle.model import eap
 
 P = eap.load_eap()
 

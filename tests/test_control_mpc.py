@@ -8,12 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import mismatch as mm
 from artmuscle.config import load_robot
 from artmuscle.control import mpc
 from artmuscle.errors import InputError
-from artmuscle.montecarlo import task_metric
 from artmuscle.ocp import ilqr
+from artmuscle.robustness import mismatch as mm
+from artmuscle.robustness.montecarlo import task_metric
 from artmuscle.tasks import make_task
 
 HORIZON_S = 0.3  # a short max-ee-speed task keeps the compiled problems small

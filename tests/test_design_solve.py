@@ -23,7 +23,7 @@ from artmuscle.design import (
     parse_spec,
     solve_design,
 )
-from artmuscle.muscle import tondu_force
+from artmuscle.model.muscle import tondu_force
 
 artmuscle.setup()  # x64 and the persistent compilation cache (shared with spawned workers)
 
@@ -86,7 +86,7 @@ def test_point_rows_are_reproducible_and_physical(spec):
     jp = arm.joints
     eps_min = jp.eps0_agonist[1] - jp.pulley_radius_m[1] * np.radians(28.5) \
         / jp.agonist.rest_length_m[1]
-    from artmuscle.muscle import MuscleParams
+    from artmuscle.model.muscle import MuscleParams
 
     m = MuscleParams(jp.agonist.rest_length_m[1], jp.agonist.braid_angle_rad[1],
                      jp.agonist.k[1], jp.agonist.rest_radius_m[1])

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import eap
 from artmuscle.errors import ConfigError
+from artmuscle.model import eap
 
 P = eap.load_eap()
 

@@ -8,13 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import mismatch as mm
-from artmuscle.arm import static_equilibrium
 from artmuscle.config import load_robot
-from artmuscle.control.base import Controller
 from artmuscle.control.flow_adaptation import FlowAdaptation
+from artmuscle.controller import Controller
 from artmuscle.errors import InputError
-from artmuscle.valve import PA_PER_BAR
+from artmuscle.model.arm import static_equilibrium
+from artmuscle.robustness import mismatch as mm
+from artmuscle.units import PA_PER_BAR
 
 DT_S = 0.01
 

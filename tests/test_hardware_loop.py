@@ -352,7 +352,7 @@ def test_end_to_end_tracking_matches_the_pure_simulation(arm, sim_module, tmp_pa
                       "pdes2_bar", "pdes3_bar", "pdes4_bar", "label", "late"]
     ticks = np.diff(log.t_s) / (period_ms * 1e-3)  # skipped ticks (a stalled host) leave gaps
     assert np.allclose(ticks, np.round(ticks)) and np.median(ticks) == pytest.approx(1.0)
-    logs = pytest.importorskip("artmuscle.identify.logs")
+    logs = pytest.importorskip("artmuscle.io.logs")
     ml = logs.read_log(str(tmp_path / "run.csv"), 2)
     assert np.isclose(ml.dt_s, period_ms * 1e-3)
     idx = np.round((log.t_s - ml.t_s[0]) / ml.dt_s).astype(int)

@@ -8,13 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle.arm import static_equilibrium
 from artmuscle.config import load_robot, robot_config
 from artmuscle.identify import fit as fit_mod
 from artmuscle.identify import free_parameters, identify, read_log, write_native_log
 from artmuscle.identify.report import HYSTERESIS_CAVEAT, fitted_config, summary, write_robot_toml
+from artmuscle.model.arm import static_equilibrium
+from artmuscle.model.valve import ValveParams
 from artmuscle.simulate import rollout
-from artmuscle.valve import ValveParams
 
 ELBOW = 1
 TEST_FREE = ["damping_nms_rad", "inertia_scale", "eps0_agonist", "eps0_antagonist", "k",

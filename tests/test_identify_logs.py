@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from artmuscle.errors import InputError
-from artmuscle.identify.logs import parse_log_argument, read_log, write_native_log
+from artmuscle.io.logs import parse_log_argument, read_log, write_native_log
 
 
 def _native(tmp_path, n=50, dt=0.01):

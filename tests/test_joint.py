@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import joint
 from artmuscle.config import load_robot
+from artmuscle.model import joint
 
 ARM = load_robot("thesis_arm_2dof")
 JP = ARM.joints
@@ -120,7 +120,7 @@ def test_input_maps_roundtrip_and_bounds():
 def test_angle_dependent_pulley_is_conservative():
     # torque = -dU/dq for U = - int T dq: check T = R(q) (F1 - F2) equals the derivative of the
     # work done on the cable: d/dq [ P1 V1(eps1(q)) + P2 V2(eps2(q)) ] for k = 1 muscles.
-    from artmuscle.muscle import MuscleParams, volume
+    from artmuscle.model.muscle import MuscleParams, volume
 
     m = MuscleParams(0.23, np.deg2rad(20.0), 1.0, 0.012)
     jp = joint.JointParams(m, m, 0.01444, -0.009338, 0.1, 0.1)

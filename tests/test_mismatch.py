@@ -9,11 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import mismatch as mm
 from artmuscle.config import load_robot
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
 from artmuscle.errors import ConfigError, InputError
-from artmuscle.valve import pressure_from_word, word_from_pressure
+from artmuscle.io.codec import pressure_from_word, quantise_command_pa, word_from_pressure
+from artmuscle.robustness import mismatch as mm
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +137,7 @@ def test_command_quantisation_matches_the_word_map():
     # (no exact half-word ties: jit may evaluate P / 1e5 * 13107 in another order)
     p = np.concatenate([np.linspace(-0.5e5, 5.5e5, 301) + 1.234, [1.23456e5, 4.99999e5]])
     expected = np.asarray(pressure_from_word(word_from_pressure(p)))
-    got = np.asarray(jax.jit(mm.quantise_command_pa)(jnp.asarray(p)))
+    got = np.asarray(jax.jit(quantise_command_pa)(jnp.asarray(p)))
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
     assert np.all(np.abs(got - np.clip(p, 0, 5e5)) <= 0.5e5 / 13107 + 1e-9)
 

@@ -8,11 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import mismatch as mm
-from artmuscle import montecarlo as mc
 from artmuscle.config import load_robot
 from artmuscle.control.mpc import OpenLoopReplay
 from artmuscle.errors import InputError
+from artmuscle.robustness import mismatch as mm
+from artmuscle.robustness import montecarlo as mc
 from artmuscle.tasks import make_task
 
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from artmuscle import muscle
+from artmuscle.model import muscle
 
 SHOULDER = muscle.MuscleParams(0.23, np.deg2rad(20.0), 1.1, 0.012)
 ELBOW = muscle.MuscleParams(0.185, np.deg2rad(20.0), 1.2, 0.0085)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from artmuscle import simulate as sim
-from artmuscle.arm import static_equilibrium
 from artmuscle.config import load_robot
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
+from artmuscle.model.arm import static_equilibrium
 
 ARM = load_robot("thesis_arm_2dof")
 

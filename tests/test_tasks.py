@@ -11,10 +11,11 @@ import pytest
 
 from artmuscle import tasks
 from artmuscle.config import load_robot
-from artmuscle.demo import count_swings
+from artmuscle.control.tracking import compare_with_pi
 from artmuscle.errors import InputError
 from artmuscle.ocp import ilqr
-from artmuscle.taskrun import compare_with_pi, solve_task
+from artmuscle.report.demo import count_swings
+from artmuscle.tasks.run import solve_task
 
 ARM = load_robot("thesis_arm_2dof")
 pytestmark = pytest.mark.slow(minutes=4)

@@ -1,11 +1,10 @@
 """Pressure dynamics and current/word maps."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artmuscle import valve
+from artmuscle.model import valve
 
 
 def test_wn_from_volume_and_constant_option_and_cap():
@@ -34,19 +33,3 @@ def test_second_order_step_is_critically_damped_with_unit_gain():
     t = 0.1
     assert ps[int(t / dt) - 1] == pytest.approx(3e5 * (1 - (1 + wn * t) * np.exp(-wn * t)),
                                                 rel=5e-3)
-
-
-def test_word_and_current_maps():
-    assert int(valve.word_from_pressure(5e5)) == 65535
-    assert int(valve.word_from_pressure(0.0)) == 0
-    assert int(valve.word_from_pressure(9e5)) == 65535  # clipped
-    assert int(valve.word_from_pressure(-1e5)) == 0
-    p = jnp.linspace(0, 5e5, 11)
-    np.testing.assert_allclose(valve.pressure_from_word(valve.word_from_pressure(p)), p,
-                               atol=1e5 / 13107)
-    assert float(valve.current_ma_from_pressure(0.0)) == 4.0
-    assert float(valve.current_ma_from_pressure(5e5)) == 20.0
-    np.testing.assert_allclose(valve.pressure_from_current_ma(valve.current_ma_from_pressure(p)),
-                               p)
-    assert float(valve.current_ma_from_word(65535)) == pytest.approx(20.6)
-    assert float(valve.current_ma_from_word(0)) == pytest.approx(4.0)

@@ -1,7 +1,7 @@
-"""Rollouts of an :class:`~artmuscle.arm.Arm`: open loop, closed loop, batched, adaptive.
+"""Rollouts of an :class:`~artmuscle.model.arm.Arm`: open loop, closed loop, batched, adaptive.
 
 - :func:`rollout`: fixed-step RK4 under a zero-order-hold command sequence (one ``lax.scan``).
-- :func:`closed_loop`: any :class:`~artmuscle.control.base.Controller` in the loop, its command
+- :func:`closed_loop`: any :class:`~artmuscle.controller.Controller` in the loop, its command
   clamped to the arm's pressure bounds, one ``lax.scan``.
 - :func:`rollout_batch` / :func:`rollout_param_batch`: ``vmap`` over initial states and command
   sequences, or over stacked arm parameters (Monte-Carlo, sweeps).
@@ -21,8 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.arm import Arm
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
+from artmuscle.model.arm import Arm
 
 
 class Trajectory(eqx.Module):
@@ -196,7 +196,7 @@ def step_response(arm: Arm, pressures_pa: ArrayLike, duration_s: float, dt_s: fl
     pressures settled; at ``step_at_s`` the command switches to ``step_to_pa``. Without a step
     the record shows the arm holding still (a check of the equilibrium).
     """
-    from artmuscle.arm import static_equilibrium
+    from artmuscle.model.arm import static_equilibrium
 
     p0 = jnp.asarray(pressures_pa, dtype=float)
     n_steps = max(round(duration_s / dt_s), 1)

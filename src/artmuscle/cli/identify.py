@@ -38,7 +38,7 @@ from artmuscle.errors import InputError
 
 
 def _hold_angles(names: tuple[str, ...], items: list[str] | None) -> dict[int, float]:
-    from artmuscle.identify.logs import parse_assignments
+    from artmuscle.io.logs import parse_assignments
 
     out = {}
     for name, value in parse_assignments("--hold", items).items():
@@ -155,8 +155,8 @@ def register(app: typer.Typer) -> None:
             from artmuscle.errors import check_range
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify import report
-            from artmuscle.identify.logs import parse_assignments, read_log
             from artmuscle.identify.params import free_parameters
+            from artmuscle.io.logs import parse_assignments, read_log
 
             if time_col is not None and time_col_of:
                 raise InputError("give either --time-col (one shared time column) or "

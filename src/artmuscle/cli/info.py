@@ -16,8 +16,8 @@ def info(robot: str = RobotOption, json_out: bool = JsonOption) -> None:
     """Muscle forces, torques, stiffness, volumes and valve bandwidths of each joint."""
 
     def job() -> None:
-        from artmuscle.arm import arm_summary
         from artmuscle.config import load_robot
+        from artmuscle.model.arm import arm_summary
 
         summary = arm_summary(load_robot(robot))
         if json_out:

@@ -61,9 +61,9 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         from artmuscle.config import load_robot
         from artmuscle.control.mpc import CONTROLLERS
         from artmuscle.errors import InputError, check_range
-        from artmuscle.mismatch import load_mismatch
-        from artmuscle.montecarlo import plot_spread, run_study
         from artmuscle.ocp.ilqr import solve
+        from artmuscle.robustness.mismatch import load_mismatch
+        from artmuscle.robustness.montecarlo import plot_spread, run_study
         from artmuscle.tasks import make_task
 
         if controller not in CONTROLLERS:

@@ -73,8 +73,8 @@ def simulate(
             "duration_s": duration_s,
         }
         if out_dir is not None:
+            from artmuscle.io.trajectory import write_trajectory_csv
             from artmuscle.report.figures import plot_step_response
-            from artmuscle.trajectory_io import write_trajectory_csv
 
             doc["trajectory_csv"] = write_trajectory_csv(out_dir / "trajectory.csv", tr.ts,
                                                          tr.xs, tr.us)

@@ -61,8 +61,8 @@ def _write_outputs(outcome: Any, out_dir: Path, compare: dict | None = None) -> 
     """summary.json is written by the caller; this writes trajectory.csv and the plots."""
     import numpy as np
 
+    from artmuscle.io.trajectory import write_trajectory_csv
     from artmuscle.report.figures import plot_task
-    from artmuscle.trajectory_io import write_trajectory_csv
 
     sol, task = outcome.solution, outcome.task
     files = {"trajectory_csv": write_trajectory_csv(out_dir / "trajectory.csv", outcome.ts,
@@ -125,7 +125,8 @@ def task(
     """Solve a thesis task by box-constrained iLQR; write summary.json, trajectory.csv, plots."""
 
     def job() -> None:
-        from artmuscle.taskrun import compare_with_pi, solve_task
+        from artmuscle.control.tracking import compare_with_pi
+        from artmuscle.tasks.run import solve_task
 
         check_range("--max-iter", max_iter, 1, 10000)
         if compare_pi and name != "reach":
@@ -191,7 +192,7 @@ def demo(
     """The main job: the thesis's ball throw (Case II) solved, re-checked and animated."""
 
     def job() -> None:
-        from artmuscle.demo import run_demo
+        from artmuscle.report.demo import run_demo
 
         out_dir = prepare_out(out)
         with IterationProgress(200, "throw (independent)") as bar:

@@ -1,7 +1,7 @@
 """Embedded robot descriptions (TOML) and loading by name or path.
 
 ``load_robot("thesis_arm_2dof")`` or ``load_robot("my_arm.toml")`` returns an
-:class:`~artmuscle.arm.Arm`; ``robot_config`` returns the validated description itself.
+:class:`~artmuscle.model.arm.Arm`; ``robot_config`` returns the validated description itself.
 """
 
 from __future__ import annotations
@@ -10,13 +10,13 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-from artmuscle.arm import Arm
 from artmuscle.config.schema import RobotConfig, parse_robot, to_arm
 from artmuscle.errors import ConfigError
+from artmuscle.model.arm import Arm
 
 __all__ = ["RobotConfig", "embedded_robots", "load_robot", "robot_config"]
 
-#: Embedded descriptions that are arms (the bender has its own loader in ``artmuscle.eap``).
+#: Embedded descriptions that are arms (the bender has its own loader in ``artmuscle.model.eap``).
 _ARM_NAMES = ("thesis_arm_2dof", "author_code_2dof", "thesis_arm_7dof")
 
 
@@ -49,5 +49,5 @@ def robot_config(name_or_path: str | Path = "thesis_arm_2dof") -> RobotConfig:
 
 
 def load_robot(name_or_path: str | Path = "thesis_arm_2dof") -> Arm:
-    """Build the :class:`~artmuscle.arm.Arm` of an embedded robot name or a TOML file path."""
+    """Build the :class:`~artmuscle.model.arm.Arm` of an embedded robot name or a TOML file path."""
     return to_arm(robot_config(name_or_path))

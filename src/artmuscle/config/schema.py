@@ -14,12 +14,13 @@ import jax.numpy as jnp
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from artmuscle.arm import Arm
-from artmuscle.chain import Chain
 from artmuscle.errors import ConfigError
-from artmuscle.joint import JointParams
-from artmuscle.muscle import MuscleParams
-from artmuscle.valve import PA_PER_BAR, ValveParams
+from artmuscle.model.arm import Arm
+from artmuscle.model.chain import Chain
+from artmuscle.model.joint import JointParams
+from artmuscle.model.muscle import MuscleParams
+from artmuscle.model.valve import ValveParams
+from artmuscle.units import PA_PER_BAR
 
 #: Braid angles at or above arctan(sqrt(3)) ~ 54.74 deg make eps_max <= 0 (no contraction).
 MAX_BRAID_ANGLE_DEG = math.degrees(math.atan(math.sqrt(3.0)))
@@ -197,7 +198,7 @@ def parse_robot(data: dict, source: str = "<dict>") -> RobotConfig:
 
 
 def to_arm(cfg: RobotConfig) -> Arm:
-    """Build the :class:`~artmuscle.arm.Arm` described by ``cfg`` (SI units)."""
+    """Build the :class:`~artmuscle.model.arm.Arm` described by ``cfg`` (SI units)."""
 
     def muscles(which: str) -> MuscleParams:
         ms = [getattr(j, f"{which}_muscle") for j in cfg.joints]

@@ -1,5 +1,5 @@
-"""Controllers: all implement :class:`artmuscle.control.base.Controller`."""
+"""Controllers: all implement :class:`artmuscle.controller.Controller`."""
 
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
 
 __all__ = ["Controller"]

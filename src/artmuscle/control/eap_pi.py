@@ -46,9 +46,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from artmuscle import eap
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
+from artmuscle.model import eap
 
 #: ``wn Tr`` used by the thesis for ``z = 1`` ("about 5", section 2.3.1).
 THESIS_WN_TR = 5.0
@@ -161,7 +161,7 @@ class ClosedLoop(eqx.Module):
 def _solve_feedthrough(params: eap.EapParams, controller: EapPIController, s: Array,
                        c: PIState, t: Array, n_iter: int = 60) -> Array:
     """Voltage ``u`` with ``u = sat(PI(x+(u)))`` where ``x+(u)`` is the ``"absolute"`` form's
-    jump :func:`artmuscle.eap.jump`: the algebraic loop solved by bisection (``u - PI`` is
+    jump :func:`artmuscle.model.eap.jump`: the algebraic loop solved by bisection (``u - PI`` is
     increasing in ``u``)."""
     big = jnp.minimum(controller.u_limit_v, 1e4)
 
@@ -183,7 +183,7 @@ def _solve_feedthrough(params: eap.EapParams, controller: EapPIController, s: Ar
 def simulate(params: eap.EapParams, controller: EapPIController, n_steps: int,
              dt_s: Float[Array, ""], x0_m: float = 0.0) -> ClosedLoop:
     """Fixed-step closed loop (one ``lax.scan``): controller at ``t_i``, voltage held over
-    ``[t_i, t_i + dt]``, actuator advanced exactly (:func:`artmuscle.eap.step`).
+    ``[t_i, t_i + dt]``, actuator advanced exactly (:func:`artmuscle.model.eap.step`).
 
     With the ``"equivalent"`` form the displacement is a state: the controller reads
     ``x(t_i)`` and the loop is explicit. The thesis's literal ``"absolute"`` form (2.8) has a

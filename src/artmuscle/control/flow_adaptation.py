@@ -40,9 +40,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from artmuscle.arm import Arm, jacobians_and_value, rk4
 from artmuscle.errors import check_range
-from artmuscle.valve import pressure_acceleration
+from artmuscle.model.arm import Arm, jacobians_and_value, rk4
+from artmuscle.model.valve import pressure_acceleration
 
 __all__ = ["FlowAdaptation", "FlowAdaptationState"]
 

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
 from artmuscle.errors import check_range
 
 NX = 3

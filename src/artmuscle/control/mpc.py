@@ -1,7 +1,7 @@
 """Controllers built on an iLQR :class:`~artmuscle.ocp.Solution`: replay, feedback, MPC.
 
 The thesis ran every optimal motion open loop (ch. 5.3) and names MPC with real-time feedback
-as the next step. Three :class:`~artmuscle.control.base.Controller` s, from least to most
+as the next step. Three :class:`~artmuscle.controller.Controller` s, from least to most
 feedback, all returning desired pressures in **Pa** clamped to the arm's bounds, while the
 task's problem works in **bar** (Case II: 2n pressures; Case I: one ``dP`` per joint):
 
@@ -33,10 +33,10 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.arm import Arm
-from artmuscle.control.base import Controller
 from artmuscle.control.flow_adaptation import FlowAdaptation, FlowAdaptationState
+from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
+from artmuscle.model.arm import Arm
 from artmuscle.ocp import OptimalControlProblem, RK4Discretisation, Solution, WeightedSum
 from artmuscle.ocp.costs import CostTerm
 from artmuscle.ocp.ilqr import RESULTS, ILQRSettings, solve_traceable

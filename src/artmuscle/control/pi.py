@@ -19,9 +19,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.arm import Arm, inverse_statics
-from artmuscle.control.base import Controller
 from artmuscle.control.reference import Reference
+from artmuscle.controller import Controller
+from artmuscle.model.arm import Arm, inverse_statics
 
 
 class PIState(eqx.Module):

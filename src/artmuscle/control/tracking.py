@@ -16,11 +16,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from artmuscle.arm import Arm
 from artmuscle.control.pi import FeedForwardPI, default_gains, valve_bandwidth_hz
-from artmuscle.control.reference import Reference, Sine, Trapezoid
+from artmuscle.control.reference import Constant, Reference, Sine, Trapezoid
 from artmuscle.errors import InputError, check_range
+from artmuscle.model.arm import Arm
 from artmuscle.simulate import Trajectory, closed_loop
+from artmuscle.tasks.run import TaskOutcome, overshoot_deg
 
 #: Trapezoid of the elbow [choice: Fig 5.4 gives no numbers]: 10 -> 50 deg, 2 s ramps, 4 s hold.
 TRAPEZOID_DEG = (10.0, 50.0)
@@ -99,3 +100,37 @@ def track(arm: Arm, joint: str = "elbow", reference: str = "sine", frequency_hz:
                           max_error_deg=float(np.abs(err).max()),
                           max_pressure_bar=float(np.asarray(tr.us).max() / 1e5),
                           valve_bandwidth_hz=float(np.asarray(bw)[2 * j:2 * j + 2].min()))
+
+
+def compare_with_pi(outcome: TaskOutcome, kp_bar_rad: float = 1.0,
+                    ki_bar_rad_s: float = 2.0) -> dict:
+    """Thesis Fig. 5.7: the feed-forward PI (eq. 5.3) on the same reach target and horizon.
+
+    The PI holds the pressure sum of the iLQR's final state on each joint (Case I: the task's
+    sums), starts from the same rest state and runs on the same model at 1 kHz.
+    """
+    task = outcome.task
+    arm = task.arm
+    n = arm.n_joints
+    q_ref = jnp.asarray(task.ocp.terminal_cost.terms[0].reference)
+    p_end = np.asarray(outcome.solution.xs[-1, 2 * n:4 * n]).reshape(n, 2)
+    sums = jnp.asarray(p_end.sum(axis=1))
+    kp, ki = default_gains(arm, kp_bar_rad, ki_bar_rad_s)
+    pi = FeedForwardPI(arm=arm, reference=Constant(q_ref), kp_pa_rad=kp, ki_pa_rad_s=ki,
+                       pressure_sum_pa=sums)
+    horizon = float(task.ocp.N * task.ocp.dt_s)
+    dt = 1e-3
+    tr = closed_loop(arm, pi, task.ocp.x0, dt, round(horizon / dt))
+    q0 = np.asarray(task.ocp.x0[:n])
+    q_pi = np.asarray(tr.xs[:, :n])
+    q_il = np.asarray(outcome.solution.xs[:, :n])
+    qr = np.asarray(q_ref)
+    st_pi = jax.vmap(arm.stiffness)(tr.xs[:, :n], tr.xs[:, 2 * n:4 * n])
+    return {
+        "pi_overshoot_deg": overshoot_deg(np.asarray(tr.ts), q_pi, qr, q0).tolist(),
+        "ilqr_overshoot_deg": overshoot_deg(outcome.ts, q_il, qr, q0).tolist(),
+        "pi_final_error_deg": np.rad2deg(q_pi[-1] - qr).tolist(),
+        "ilqr_final_error_deg": np.rad2deg(q_il[-1] - qr).tolist(),
+        "pi_mean_stiffness_nm_rad": np.asarray(st_pi).mean(axis=0).tolist(),
+        "_pi_trajectory": (np.asarray(tr.ts), np.asarray(tr.xs), np.asarray(st_pi)),
+    }

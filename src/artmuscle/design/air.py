@@ -22,7 +22,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from artmuscle.arm import Arm
+from artmuscle.model.arm import Arm
 
 #: Specific gas constant of dry air, J/(kg K).
 R_AIR_J_KG_K = 287.05

@@ -38,11 +38,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from artmuscle.arm import Arm
 from artmuscle.config.schema import RobotConfig, to_arm
 from artmuscle.design.air import air_drawn_kg
 from artmuscle.design.params import apply_design
 from artmuscle.design.spec import SweepSpec, TaskSpec
+from artmuscle.model.arm import Arm
 from artmuscle.ocp import RK4Discretisation, Solution
 from artmuscle.ocp.ilqr import solve
 from artmuscle.tasks import THROW_LIMITS_RAD, Task, ThrowDistance, make_task

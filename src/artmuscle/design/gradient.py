@@ -32,7 +32,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from artmuscle.arm import Arm
 from artmuscle.config.schema import RobotConfig, to_arm
 from artmuscle.design.evaluate import (
     _build_impl,
@@ -44,6 +43,7 @@ from artmuscle.design.evaluate import (
 from artmuscle.design.params import DesignParameter, apply_design, resolve, set_arm_leaves
 from artmuscle.design.spec import TASK_METRICS, TaskSpec
 from artmuscle.errors import ConfigError, InputError, check_range
+from artmuscle.model.arm import Arm
 from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import solve
 

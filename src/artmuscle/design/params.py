@@ -1,4 +1,4 @@
-"""Design parameters: names on the robot config, and the :class:`~artmuscle.arm.Arm` leaves
+"""Design parameters: names on the robot config, and the :class:`~artmuscle.model.arm.Arm` leaves
 they change.
 
 A design parameter is a dotted path into a :class:`~artmuscle.config.RobotConfig`, in the
@@ -31,13 +31,13 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.arm import Arm
 from artmuscle.config.schema import RobotConfig, parse_robot
 from artmuscle.errors import InputError
+from artmuscle.model.arm import Arm
 
 _INDEXED = re.compile(r"^(?P<field>[A-Za-z0-9_]+)(\[(?P<index>\d+)\])?$")
 
-#: Joint fields that are ``(n,)`` leaves of :class:`~artmuscle.joint.JointParams`.
+#: Joint fields that are ``(n,)`` leaves of :class:`~artmuscle.model.joint.JointParams`.
 _JOINT_LEAVES = ("pulley_radius_m", "pulley_radius_slope_m_rad", "damping_nms_rad",
                  "coulomb_friction_nm", "coulomb_velocity_rad_s", "eps0_agonist",
                  "eps0_antagonist")

@@ -140,7 +140,7 @@ def plot_best_motion(arm: Any, ts_s: np.ndarray, xs: np.ndarray, pressures_des_p
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from artmuscle.chain import forward_kinematics
+    from artmuscle.model.chain import forward_kinematics
 
     n = arm.n_joints
     q, dq = xs[:, :n], xs[:, n:2 * n]

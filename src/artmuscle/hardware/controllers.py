@@ -10,7 +10,7 @@
   column (for instance the ``trajectory.csv`` of an optimal-control run), each row held from
   its ``t_s`` until the next (zero-order hold), the last row held after the end.
 
-All are :class:`~artmuscle.control.base.Controller` modules (pure, JAX-traceable).
+All are :class:`~artmuscle.controller.Controller` modules (pure, JAX-traceable).
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.arm import Arm
-from artmuscle.control.base import Controller
 from artmuscle.control.pi import FeedForwardPI, PIState, default_gains
 from artmuscle.control.reference import Constant, Reference, Sine
+from artmuscle.controller import Controller
 from artmuscle.errors import InputError
-from artmuscle.valve import PA_PER_BAR
+from artmuscle.model.arm import Arm
+from artmuscle.units import PA_PER_BAR
 
 CONTROLLER_SPECS = ("hold", "pi-track", "replay:PATH")
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from artmuscle.errors import InputError, ProtocolError, check_range
 from artmuscle.hardware import protocol as proto
-from artmuscle.valve import word_from_pressure
+from artmuscle.io.codec import word_from_pressure
 
 
 def parse_address(text: str, flag: str = "--device") -> tuple[str, int]:

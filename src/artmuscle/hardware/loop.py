@@ -45,13 +45,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from artmuscle.arm import Arm
-from artmuscle.control.base import Controller
 from artmuscle.control.reference import Reference
+from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
 from artmuscle.hardware.driver import Calibration, ModuleDriver, Sample
-from artmuscle.hardware.module_sim import sigterm_as_interrupt
-from artmuscle.valve import PA_PER_BAR
+from artmuscle.hardware.signals import sigterm_as_interrupt
+from artmuscle.model.arm import Arm
+from artmuscle.units import PA_PER_BAR
 
 LimitAction = Literal["zero-all", "vent-agonist"]
 LIMIT_ACTIONS = ("zero-all", "vent-agonist")
@@ -281,7 +281,7 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
     Args:
         driver: a :class:`ModuleDriver` whose request matches ``config.period_ms``.
         arm: the arm (pressure bounds, joint limits, sizes).
-        controller: any :class:`~artmuscle.control.base.Controller` of this arm.
+        controller: any :class:`~artmuscle.controller.Controller` of this arm.
         config: loop settings.
         log_path: where to write the CSV log (also written when interrupted).
         reference: if given, the RMS tracking error per joint is reported.

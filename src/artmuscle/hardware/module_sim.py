@@ -22,25 +22,23 @@ error bits. Malformed incoming datagrams are counted and ignored, never fatal.
 
 from __future__ import annotations
 
-import contextlib
 import heapq
 import math
 import select
-import signal
 import socket
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from artmuscle.arm import Arm
 from artmuscle.errors import InputError, ProtocolError, check_range
 from artmuscle.hardware import protocol as proto
-from artmuscle.valve import pressure_from_word
+from artmuscle.hardware.signals import sigterm_as_interrupt
+from artmuscle.io.codec import pressure_from_word
+from artmuscle.model.arm import Arm
 
 
 @dataclass(frozen=True)
@@ -407,20 +405,3 @@ def serve(arm: Arm, host: str = "127.0.0.1", port: int = 5005, *,
     with sigterm_as_interrupt():
         module.serve_forever(duration_s)
     return module.stats
-
-
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt like Ctrl-C (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)

@@ -1,6 +1,6 @@
 """Identification: fit the arm model to logged motion and predict what it has not seen.
 
-- :mod:`~artmuscle.identify.logs`: CSV logs (native or mapped), units, windows, resampling.
+- :mod:`~artmuscle.io.logs`: CSV logs (native or mapped), units, windows, resampling.
 - :mod:`~artmuscle.identify.params`: free parameters by name, bounds and scaling.
 - :mod:`~artmuscle.identify.fit`: simulation-error fit (Levenberg-Marquardt, several starts,
   files batched), fit percent, RMS error, identifiability.
@@ -15,8 +15,8 @@ from artmuscle.identify.fit import (
     identify,
     rms_error,
 )
-from artmuscle.identify.logs import MotionLog, parse_log_argument, read_log, write_native_log
 from artmuscle.identify.params import ParamSpec, free_parameters
+from artmuscle.io.logs import MotionLog, parse_log_argument, read_log, write_native_log
 
 __all__ = [
     "Identification",

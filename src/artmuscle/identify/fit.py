@@ -39,13 +39,13 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array
 
-from artmuscle import chain as chain_mod
-from artmuscle import joint as joint_mod
-from artmuscle.arm import Arm, rk4
 from artmuscle.errors import InputError
-from artmuscle.identify.logs import MotionLog
 from artmuscle.identify.params import ParamSpec
-from artmuscle.valve import pressure_acceleration
+from artmuscle.io.logs import MotionLog
+from artmuscle.model import chain as chain_mod
+from artmuscle.model import joint as joint_mod
+from artmuscle.model.arm import Arm, rk4
+from artmuscle.model.valve import pressure_acceleration
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class ModelParams(eqx.Module):
     """The arm with the free parameters applied, plus the terms the arm does not carry.
 
     Attributes:
-        arm: the modified :class:`~artmuscle.arm.Arm`.
+        arm: the modified :class:`~artmuscle.model.arm.Arm`.
         valve_value: ``fv`` in m^3/s (volume law) or ``wn`` in rad/s (constant law).
         delay_s: command delay, s.
         offsets_rad: ``(n,)`` angle offsets, rad.

@@ -33,9 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from artmuscle.arm import Arm
 from artmuscle.errors import InputError
-from artmuscle.muscle import eps_max
+from artmuscle.model.arm import Arm
+from artmuscle.model.muscle import eps_max
 
 JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale", "com_scale",
                "eps0_agonist", "eps0_antagonist", "k", "k_agonist", "k_antagonist",

@@ -21,8 +21,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from artmuscle.arm import rk4, rk4_tableau
 from artmuscle.errors import ConfigError, check_range
+from artmuscle.model.arm import rk4, rk4_tableau
 from artmuscle.ocp.costs import WeightedSum
 
 __all__ = ["DiscreteDynamics", "OptimalControlProblem", "RK4Discretisation"]

@@ -28,7 +28,7 @@ def mpc_mismatch(quick: bool) -> ExperimentOutput:
     from artmuscle import mismatch, tasks
     from artmuscle.config import load_robot
     from artmuscle.control.mpc import make_controller
-    from artmuscle.taskrun import solve_task
+    from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
     arm = load_robot("thesis_arm_2dof")
@@ -88,7 +88,7 @@ def arm_7dof(quick: bool) -> ExperimentOutput:
 
     from artmuscle import tasks
     from artmuscle.config import load_robot
-    from artmuscle.taskrun import solve_task
+    from artmuscle.tasks.run import solve_task
 
     arm = load_robot("thesis_arm_7dof")
     max_iter = 10 if quick else 60

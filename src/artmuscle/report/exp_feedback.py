@@ -18,9 +18,7 @@ import numpy as np
 from artmuscle.report import plots
 from artmuscle.report.claims import bound_claim, number_claim, statement_claim
 from artmuscle.report.experiments import ExperimentOutput
-
-PA_PER_BAR = 1.0e5
-
+from artmuscle.units import PA_PER_BAR
 
 # ------------------------------------------------------------------ open-loop step (5.2-5.3)
 

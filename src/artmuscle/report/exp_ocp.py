@@ -93,7 +93,8 @@ def reach(quick: bool) -> ExperimentOutput:
     """Reach (28.8, 57.6) deg in Case II with end loads 0.1 and 1 kg; the feed-forward PI on
     the same target (Fig. 5.7)."""
     from artmuscle import tasks
-    from artmuscle.taskrun import compare_with_pi, overshoot_deg, solve_task
+    from artmuscle.control.tracking import compare_with_pi
+    from artmuscle.tasks.run import overshoot_deg, solve_task
 
     b = budget(quick)
     arm = _arm()
@@ -159,7 +160,7 @@ def reach(quick: bool) -> ExperimentOutput:
 def max_elbow_speed(quick: bool) -> ExperimentOutput:
     """Task 2: maximise the elbow speed at T = 1 s (Case II)."""
     from artmuscle import tasks
-    from artmuscle.taskrun import solve_task
+    from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
     arm = _arm()
@@ -184,7 +185,7 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
 def max_hand_speed(quick: bool) -> ExperimentOutput:
     """Task 3: maximise the hand speed at T = 1 s, Case I (sums 3 and 4 bar) vs Case II."""
     from artmuscle import tasks
-    from artmuscle.taskrun import solve_task
+    from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
     arm = _arm()
@@ -252,9 +253,9 @@ def throw(quick: bool) -> ExperimentOutput:
 
     from artmuscle import chain as chain_mod
     from artmuscle import tasks
-    from artmuscle.demo import count_swings
     from artmuscle.report.animation import animate_arm, ballistic_path
-    from artmuscle.taskrun import solve_task
+    from artmuscle.report.demo import count_swings
+    from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
     arm = _arm()

@@ -26,12 +26,13 @@ from artmuscle.report.claims import Claim
 Status = Literal["ok", "missing", "failed"]
 
 #: Modules every experiment depends on (the model and the report machinery).
-BASE_MODULES = ("artmuscle.arm", "artmuscle.chain", "artmuscle.joint", "artmuscle.muscle",
-                "artmuscle.valve", "artmuscle.config", "artmuscle.simulate",
+BASE_MODULES = ("artmuscle.model.arm", "artmuscle.model.chain", "artmuscle.model.joint",
+                "artmuscle.model.muscle", "artmuscle.model.valve", "artmuscle.config",
+                "artmuscle.simulate",
                 "artmuscle.report.claims", "artmuscle.report.plots",
                 "artmuscle.report.figures", "artmuscle.report.experiments")
 #: The optimal-control stack (tasks, solver, runner).
-OCP_MODULES = ("artmuscle.ocp", "artmuscle.tasks", "artmuscle.taskrun")
+OCP_MODULES = ("artmuscle.ocp", "artmuscle.tasks", "artmuscle.tasks.run")
 
 
 @dataclass
@@ -126,7 +127,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                ("artmuscle.control.integral",)),
     Experiment("eap-pi", "Ionic polymer bender under PI control",
                "Figs 2.6-2.11, Tables 2.1-2.2", "artmuscle.report.exp_feedback:eap_pi",
-               ("artmuscle.eap", "artmuscle.control.eap_pi")),
+               ("artmuscle.model.eap", "artmuscle.control.eap_pi")),
     Experiment("pi-tracking", "Feed-forward PI tracking on the elbow", "Figs 5.4-5.5",
                "artmuscle.report.exp_feedback:pi_tracking",
                ("artmuscle.control.pi", "artmuscle.control.reference")),
@@ -141,7 +142,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                "artmuscle.report.exp_ocp:throw", (*OCP_MODULES, "artmuscle.report.animation")),
     Experiment("mpc-mismatch", "Closed-loop MPC on a mismatched plant", "beyond the thesis",
                "artmuscle.report.exp_beyond:mpc_mismatch",
-               (*OCP_MODULES, "artmuscle.control.mpc", "artmuscle.mismatch"),
+               (*OCP_MODULES, "artmuscle.control.mpc", "artmuscle.robustness.mismatch"),
                beyond_thesis=True),
     Experiment("arm-7dof", "The 7-DoF arm: reach and throw with all fourteen muscles",
                "beyond the thesis", "artmuscle.report.exp_beyond:arm_7dof", OCP_MODULES,

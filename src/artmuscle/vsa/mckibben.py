@@ -6,7 +6,7 @@ fixed angle, ``T(0) = P1 A1 - P2 A2`` with ``(A1, A2) = joint.torque_per_pa(0)``
 ``P1 = S A2 / (A1 + A2)``, ``P2 = S A1 / (A1 + A2)`` exactly. The actuator's torque is the
 restoring torque ``-T(phi, P1, P2)`` and its stiffness is ``joint.stiffness`` (``-dT/dq``).
 
-This module imports :mod:`artmuscle.joint` (which never imports :mod:`artmuscle.vsa`).
+This module imports :mod:`artmuscle.model.joint` (which never imports :mod:`artmuscle.vsa`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from artmuscle import joint as joint_mod
+from artmuscle.model import joint as joint_mod
 from artmuscle.vsa.base import CompliantActuator, as_float, check_field, check_order
 
 __all__ = ["McKibbenJoint", "mckibben_joint_from_robot"]
@@ -28,7 +28,7 @@ class McKibbenJoint(CompliantActuator):
     """A McKibben agonist-antagonist joint (thesis 3.19) with the pressure sum as setting.
 
     Attributes:
-        joint: scalar :class:`~artmuscle.joint.JointParams` of one joint.
+        joint: scalar :class:`~artmuscle.model.joint.JointParams` of one joint.
         pressure_sum_min_pa, pressure_sum_max_pa: range of ``P1 + P2``, Pa (``0 <= min < max``).
         max_deflection_rad: deflection bound; the law is also limited to the antagonist's
             rest length (``eps2 >= 0``), where Tondu's law stops being a contraction law.

@@ -3,7 +3,7 @@
 The thesis ran its iLQR motions open loop and lost a quarter of the throw (2.3 m measured,
 3 m predicted, thesis 5.3.4), blaming hysteresis, dry friction and the valves. This module
 builds a plant that has those defects while every controller keeps the nominal model
-(:class:`~artmuscle.arm.Arm`). Its pieces, each configurable (:class:`MismatchConfig`):
+(:class:`~artmuscle.model.arm.Arm`). Its pieces, each configurable (:class:`MismatchConfig`):
 
 - **Parameter errors**: every array parameter of the arm (muscle ``l0, alpha0, k, r0`` per
   muscle, ``eps0`` per muscle, pulley radius, joint damping, link masses, centres of mass and
@@ -26,7 +26,7 @@ builds a plant that has those defects while every controller keeps the nominal m
   step): potentiometer noise and quantisation on ``q``, noise on the velocity estimate and on
   the pressure sensors.
 - **Commands**: quantised to the 16-bit word of the I/O module (``round(13107 P_bar)``,
-  clipped to 0..65535, as :func:`artmuscle.valve.word_from_pressure`, but JAX-traceable).
+  clipped to 0..65535, as :func:`artmuscle.io.codec.word_from_pressure`, but JAX-traceable).
 
 Plant state ``xp = [q (n), dq (n), P (2n), dP (2n), z (2n)]``, size ``8n``; the controller
 sees ``y = measure(xp) (6n,)``, the nominal state layout. Presets: :data:`PRESETS`
@@ -47,13 +47,15 @@ import numpy as np
 from jaxtyping import Array, ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from artmuscle import chain as chain_mod
-from artmuscle import joint as joint_mod
-from artmuscle.arm import Arm, rk4, static_equilibrium
-from artmuscle.control.base import Controller
+from artmuscle.controller import Controller
 from artmuscle.errors import ConfigError, InputError
-from artmuscle.muscle import tondu_force, volume
-from artmuscle.valve import PA_PER_BAR, WORD_MAX, WORD_PER_BAR, pressure_acceleration
+from artmuscle.io.codec import quantise_command_pa
+from artmuscle.model import chain as chain_mod
+from artmuscle.model import joint as joint_mod
+from artmuscle.model.arm import Arm, rk4, static_equilibrium
+from artmuscle.model.muscle import tondu_force, volume
+from artmuscle.model.valve import pressure_acceleration
+from artmuscle.units import PA_PER_BAR
 
 __all__ = ["PRESETS", "MismatchConfig", "MismatchTrajectory", "MismatchedPlant",
            "closed_loop", "hysteresis_rate", "load_mismatch", "measure", "muscle_forces",
@@ -374,17 +376,6 @@ def plant_initial_state(plant: MismatchedPlant, x0: Array) -> Array:
     p = x0[2 * n:4 * n]
     q = static_equilibrium(arm, p, x0[:n])
     return jnp.concatenate([q, jnp.zeros(n), p, jnp.zeros(2 * n), jnp.zeros(2 * n)])
-
-
-def quantise_command_pa(pressure_pa: ArrayLike) -> Array:
-    """Desired pressure after the 16-bit command word, Pa (traceable twin of
-    :func:`artmuscle.valve.word_from_pressure` then :func:`~artmuscle.valve.pressure_from_word`).
-
-    ``P' = clip(round(13107 P_bar), 0, 65535) / 13107`` bar.
-    """
-    word = jnp.clip(jnp.round(jnp.asarray(pressure_pa) / PA_PER_BAR * WORD_PER_BAR), 0,
-                    WORD_MAX)
-    return word / WORD_PER_BAR * PA_PER_BAR
 
 
 def measure(plant: MismatchedPlant, xp: Array, key: Array) -> Array:

@@ -12,7 +12,7 @@ from the link Jacobians, the bias ``C dq + G`` by recursive Newton-Euler (RNEA) 
 frame. Shapes: ``q, dq, tau`` are ``(n,)``; ``M`` is ``(n, n)``.
 
 When every joint axis is parallel (the planar 2-DoF thesis arm) ``M`` and the torques come
-from the exact planar recursions of :mod:`artmuscle.chain_planar` instead (about 5x fewer
+from the exact planar recursions of :mod:`artmuscle.model.chain_planar` instead (about 5x fewer
 operations); kinematics and :func:`mechanical_energy` always use the 3D code.
 """
 
@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle import chain_planar
+from artmuscle.model import chain_planar
 
 
 def solve_spd(m: Array, b: Array) -> Array:

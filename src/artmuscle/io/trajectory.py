@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-PA_PER_BAR = 1.0e5
+from artmuscle.units import PA_PER_BAR
 
 
 def trajectory_columns(n_joints: int) -> list[str]:

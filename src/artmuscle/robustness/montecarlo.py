@@ -1,7 +1,8 @@
 """Monte-Carlo evaluation of a controller on sampled imperfect plants.
 
-``N`` plants are drawn by :func:`artmuscle.mismatch.sample_plants` (seeded), the closed loop
-of :func:`artmuscle.mismatch.closed_loop` runs on all of them at once (``vmap``), and each
+``N`` plants are drawn by :func:`artmuscle.robustness.mismatch.sample_plants` (seeded), the
+closed loop of :func:`artmuscle.robustness.mismatch.closed_loop` runs on all of them at once
+(``vmap``), and each
 final state is scored by the task's metric (:func:`task_metric`):
 
 - ``reach``: final angle error ``|q(T) - q_ref|`` (Euclidean over the joints), rad;
@@ -26,11 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from artmuscle import mismatch as mm
-from artmuscle.control.base import Controller
 from artmuscle.control.mpc import make_controller
+from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
 from artmuscle.ocp import Solution
+from artmuscle.robustness import mismatch as mm
 from artmuscle.tasks import Task, ThrowDistance
 
 __all__ = ["MonteCarloResult", "batch_closed_loop", "plot_spread", "run_monte_carlo",
@@ -66,7 +67,7 @@ def task_metric(task: Task, x_final: Array) -> Array:
 @eqx.filter_jit
 def batch_closed_loop(plants: mm.MismatchedPlant, controller: Controller, x0: Array,
                       control_dt_s: float, n_ticks: int, keys: Array) -> mm.MismatchTrajectory:
-    """:func:`artmuscle.mismatch.closed_loop` over stacked plants and keys ``(B, 2)``."""
+    """:func:`artmuscle.robustness.mismatch.closed_loop` over stacked plants and keys ``(B, 2)``."""
     return eqx.filter_vmap(
         lambda p, k: mm.closed_loop(p, controller, x0, control_dt_s, n_ticks, k))(plants, keys)
 

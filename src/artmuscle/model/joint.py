@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.muscle import MuscleParams, tondu_coefficients, tondu_force, tondu_force_per_pa
+from artmuscle.model.muscle import MuscleParams, tondu_coefficients, tondu_force, tondu_force_per_pa
 
 
 class JointParams(eqx.Module):
@@ -274,7 +274,7 @@ class SymmetricJoint(eqx.Module):
 
 def symmetric_joint(jp: JointParams, max_pressure_pa: float) -> SymmetricJoint:
     """The symmetric normalised model of a (symmetric) pair, ``Fmax`` at ``max_pressure_pa``."""
-    from artmuscle.muscle import eps_max
+    from artmuscle.model.muscle import eps_max
 
     return SymmetricJoint(
         pulley_radius_m=jp.pulley_radius_m,

@@ -4,7 +4,7 @@ State ``x = [q, dq, P, dP]`` of size ``nx = 6 n`` for ``n`` joints: joint angles
 rates (rad/s), then the ``2n`` muscle pressures (Pa) and their rates (Pa/s), ordered per
 joint ``[P1_joint1, P2_joint1, P1_joint2, ...]`` (agonist first). The input is the vector of
 ``2n`` desired pressures ``Pdes`` (Pa) sent to the I/P converters; the task parametrisations
-(Case I / Case II) of :mod:`artmuscle.joint` map a task's controls to it.
+(Case I / Case II) of :mod:`artmuscle.model.joint` map a task's controls to it.
 
     M(q) ddq + C(q, dq) dq + G(q) = T(q, P) - fv dq [- Tc tanh(dq/vc)]  (3.24, 5.1)
     ddP + 2 wn(V) dP + wn(V)^2 P = wn(V)^2 Pdes,  wn = 2 pi fv / V   (3.25, 3.2-3.3)
@@ -21,19 +21,19 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from artmuscle import chain as chain_mod
-from artmuscle import joint as joint_mod
-from artmuscle.chain import Chain
-from artmuscle.joint import JointParams
-from artmuscle.muscle import volume
-from artmuscle.valve import ValveParams, natural_frequency, pressure_acceleration
+from artmuscle.model import chain as chain_mod
+from artmuscle.model import joint as joint_mod
+from artmuscle.model.chain import Chain
+from artmuscle.model.joint import JointParams
+from artmuscle.model.muscle import volume
+from artmuscle.model.valve import ValveParams, natural_frequency, pressure_acceleration
 
 
 class Arm(eqx.Module):
     """A serial arm whose every joint is an antagonistic McKibben pair.
 
     Attributes:
-        chain: rigid-body parameters (:class:`artmuscle.chain.Chain`).
+        chain: rigid-body parameters (:class:`artmuscle.model.chain.Chain`).
         joints: antagonistic-pair parameters with ``(n,)`` arrays.
         valve: pressure-dynamics parameters.
         joint_limits_rad: ``(n, 2)`` lower/upper joint limits, rad.
@@ -284,7 +284,7 @@ def arm_summary(arm: Arm, samples: int = 201) -> dict:
     """
     import numpy as np
 
-    from artmuscle.muscle import eps_max, tondu_force
+    from artmuscle.model.muscle import eps_max, tondu_force
 
     jp = arm.joints
     c = joint_mod.linear_coefficients(jp)

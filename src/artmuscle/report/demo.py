@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from artmuscle import chain as chain_mod
 from artmuscle import tasks
 from artmuscle.config import load_robot
+from artmuscle.model import chain as chain_mod
 from artmuscle.ocp.ilqr import ProgressCallback
 from artmuscle.simulate import rollout_adaptive
-from artmuscle.taskrun import solve_task
+from artmuscle.tasks.run import solve_task
 
 
 def count_swings(q: np.ndarray, min_amplitude_rad: float = 0.05) -> int:
@@ -44,9 +44,9 @@ def run_demo(out_dir: Path, robot: str = "thesis_arm_2dof", seed: int = 0,
 
     Returns the summary document (the CLI also writes it as summary.json).
     """
+    from artmuscle.io.trajectory import write_trajectory_csv
     from artmuscle.report.animation import animate_arm, ballistic_path
     from artmuscle.report.figures import plot_task
-    from artmuscle.trajectory_io import write_trajectory_csv
 
     arm = load_robot(robot)
     task = tasks.throw(arm, "independent", seed=seed)

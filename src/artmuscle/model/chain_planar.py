@@ -4,26 +4,39 @@ Exact, not an approximation: when every joint turns about the same direction ``a
 moves in planes normal to ``a``, the angular velocities are all along ``a`` and only the
 in-plane components of the offsets, centres of mass and gravity, and each link's inertia
 ``a^T I a`` about that direction, enter the joint torques. The recursions of
-:mod:`artmuscle.chain` then reduce to scalars and 2-vectors: about 5x fewer operations per
+:mod:`artmuscle.model.chain` then reduce to scalars and 2-vectors: about 5x fewer operations per
 evaluation than the generic 3D code, which is what batched rollouts and iLQR linearisations
 of the 2-DoF thesis arm spend their time on.
 
-The plane is fixed by :attr:`artmuscle.chain.Chain.plane`, an orthonormal in-plane basis
+The plane is fixed by :attr:`artmuscle.model.chain.Chain.plane`, an orthonormal in-plane basis
 ``(e1, e2)`` with ``e1 x e2 = a``, found when the chain is built; joint ``i`` turns by
 ``s_i q_i`` about ``a`` with ``s_i = joint_axes[i] . a = +-1``. Shapes as in
-:mod:`artmuscle.chain`: ``q, dq, ddq, tau`` ``(n,)``, ``M`` ``(n, n)``.
+:mod:`artmuscle.model.chain`: ``q, dq, ddq, tau`` ``(n,)``, ``M`` ``(n, n)``.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple, Protocol
 
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-if TYPE_CHECKING:
-    from artmuscle.chain import Chain
+
+class Chain(Protocol):
+    """What the planar recursions read of a :class:`artmuscle.model.chain.Chain` (no import of
+    that module: it imports this one)."""
+
+    n: int
+    plane: tuple[Array, Array]
+    joint_axes: Array
+    joint_offsets_m: Array
+    link_com_m: Array
+    link_mass_kg: Array
+    link_inertia_kg_m2: Array
+    ee_offset_m: Array
+    load_mass_kg: Array
+    gravity_m_s2: Array
 
 #: Joint axes closer than this (norm of the cross product of unit axes) count as parallel.
 PARALLEL_TOL = 1e-12

@@ -39,8 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from artmuscle.errors import InputError
-
-PA_PER_BAR = 1.0e5
+from artmuscle.units import PA_PER_BAR
 
 _SIGNAL_RE = re.compile(r"^(q|dq|pdes|p)(\d+)_(rad_s|deg_s|rad|deg|bar|kpa|pa)$")
 _UNITS = {

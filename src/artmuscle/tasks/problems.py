@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.arm import Arm, inverse_statics, static_equilibrium
 from artmuscle.errors import InputError, check_range
-from artmuscle.joint import CoContraction, Independent, InputMap, linear_coefficients
+from artmuscle.model.arm import Arm, inverse_statics, static_equilibrium
+from artmuscle.model.joint import CoContraction, Independent, InputMap, linear_coefficients
 from artmuscle.ocp import (
     ExponentialStateBarrier,
     FunctionCost,
@@ -38,8 +38,8 @@ from artmuscle.ocp import (
     RK4Discretisation,
     WeightedSum,
 )
+from artmuscle.units import PA_PER_BAR
 
-PA_PER_BAR = 1.0e5
 Case = Literal["co-contraction", "independent"]
 TASK_NAMES = ("reach", "max-joint-speed", "max-ee-speed", "throw", "kick")
 #: Thesis joint limits of the throwing task, rad ([-28.5, 114.6] deg).
@@ -61,7 +61,7 @@ class ControlledArm(eqx.Module):
 
     def dynamics_and_jacobians(self, t: ArrayLike, x: Array, u_bar: Array
                                ) -> tuple[Array, Array, Array]:
-        """``(f, df/dx, df/du)`` (see :meth:`artmuscle.arm.Arm.dynamics_and_jacobians`)."""
+        """``(f, df/dx, df/du)`` (see :meth:`artmuscle.model.arm.Arm.dynamics_and_jacobians`)."""
         p, dp_du = self.pressures_pa(u_bar), jax.jacfwd(self.pressures_pa)(u_bar)
         k, fx, fp = self.arm.dynamics_and_jacobians(t, x, p)
         return k, fx, fp @ dp_du

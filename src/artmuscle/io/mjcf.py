@@ -1,4 +1,4 @@
-"""MuJoCo MJCF description of a :class:`~artmuscle.chain.Chain` (rigid bodies only).
+"""MuJoCo MJCF description of a :class:`~artmuscle.model.chain.Chain` (rigid bodies only).
 
 Used to cross-check the rigid-body dynamics against MuJoCo (a test dependency) and by the
 optional ``render`` extra. The muscles are not exported: MuJoCo sees joint torques.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from artmuscle.chain import Chain
+from artmuscle.model.chain import Chain
 
 
 def _vec(v) -> str:
