@@ -3,6 +3,9 @@
 Config files use engineering units named in every field (``_deg``, ``_bar``, ``_cm3_s``);
 :func:`to_arm` converts to SI. Unknown keys are refused, every field is range-checked, and a
 failure is one :class:`~artmuscle.errors.ConfigError` naming the field and the allowed range.
+Validation is strict: numbers must be TOML numbers (``2.7``, not the string ``"2.7"``), NaN and
+infinities are refused in every numeric field, masses and inertias must be positive, axes
+non-zero, and lengths and limits bounded (:data:`MAX_LENGTH_M`, :data:`MAX_LIMIT_DEG`).
 """
 
 from __future__ import annotations
@@ -25,11 +28,25 @@ from artmuscle.units import PA_PER_BAR
 #: Braid angles at or above arctan(sqrt(3)) ~ 54.74 deg make eps_max <= 0 (no contraction).
 MAX_BRAID_ANGLE_DEG = math.degrees(math.atan(math.sqrt(3.0)))
 
+#: Bound on every coordinate of a position (COM, joint offset, end-effector point), m.
+MAX_LENGTH_M = 10.0
+#: Bound on the joint limits, deg (more than a turn either way is no muscle joint).
+MAX_LIMIT_DEG = 360.0
+#: Bound on a link's inertia about its COM (each diagonal entry), kg m^2.
+MAX_INERTIA_KG_M2 = 100.0
+
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+#: A position: three finite coordinates within +-MAX_LENGTH_M.
+Position3 = Annotated[list[Annotated[float, Field(ge=-MAX_LENGTH_M, le=MAX_LENGTH_M)]],
+                     Field(min_length=3, max_length=3)]
+#: A strictly positive inertia, kg m^2.
+Inertia = Annotated[float, Field(gt=0.0, le=MAX_INERTIA_KG_M2)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Base of every schema: unknown keys refused, no string-to-number coercion, no NaN/inf."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class MuscleConfig(_Strict):
@@ -58,19 +75,12 @@ class MuscleConfig(_Strict):
 class LinkConfig(_Strict):
     """Inertial parameters of the link a joint moves (thesis table B.2)."""
 
-    mass_kg: float = Field(ge=0.0, le=100.0)
-    com_m: Vec3 = Field(description="centre of mass in the link frame, m")
-    inertia_kg_m2: float | Vec3 = Field(
-        description="inertia about the COM: one value (same about all three axes) or the "
-                    "diagonal [Ixx, Iyy, Izz] in the link frame, kg m^2")
-
-    @model_validator(mode="after")
-    def _positive_inertia(self) -> LinkConfig:
-        vals = [self.inertia_kg_m2] if isinstance(self.inertia_kg_m2, float) else \
-            self.inertia_kg_m2
-        if any(v < 0 for v in vals):
-            raise ValueError(f"inertia_kg_m2 must be >= 0, got {self.inertia_kg_m2}")
-        return self
+    mass_kg: float = Field(gt=0.0, le=100.0)
+    com_m: Position3 = Field(description="centre of mass in the link frame, m")
+    inertia_kg_m2: Inertia | Annotated[list[Inertia], Field(min_length=3, max_length=3)] = \
+        Field(description="inertia about the COM: one value (same about all three axes) or the "
+                          "diagonal [Ixx, Iyy, Izz] in the link frame, kg m^2, each in "
+                          "(0, 100]")
 
     def inertia_matrix(self) -> np.ndarray:
         if isinstance(self.inertia_kg_m2, float):
@@ -83,14 +93,15 @@ class JointConfig(_Strict):
 
     name: str = Field(min_length=1)
     axis: Vec3 = Field(description="rotation axis in the parent frame at q = 0")
-    offset_m: Vec3 = Field(description="joint origin in the parent link frame, m")
+    offset_m: Position3 = Field(description="joint origin in the parent link frame, m")
     link: LinkConfig
     pulley_radius_m: float = Field(gt=0.0, le=0.5)
     pulley_radius_slope_m_rad: float = Field(default=0.0, ge=-0.5, le=0.5)
     damping_nms_rad: float = Field(default=0.0, ge=0.0, le=1000.0)
     coulomb_friction_nm: float = Field(default=0.0, ge=0.0, le=1000.0)
     coulomb_velocity_rad_s: float = Field(default=0.02, gt=0.0, le=10.0)
-    limits_deg: Annotated[list[float], Field(min_length=2, max_length=2)]
+    limits_deg: Annotated[list[Annotated[float, Field(ge=-MAX_LIMIT_DEG, le=MAX_LIMIT_DEG)]],
+                          Field(min_length=2, max_length=2)]
     eps0_agonist: float = Field(default=0.1, ge=-0.5, lt=1.0)
     eps0_antagonist: float = Field(default=0.1, ge=-0.5, lt=1.0)
     muscle: MuscleConfig | None = Field(default=None, description="both muscles, if identical")
@@ -108,7 +119,7 @@ class JointConfig(_Strict):
             raise ValueError(f"limits_deg must be [lower, upper] with lower < upper, got "
                              f"{self.limits_deg}")
         if np.linalg.norm(self.axis) < 1e-9:
-            raise ValueError("axis must be a non-zero vector")
+            raise ValueError(f"axis must be a non-zero vector (length > 1e-9), got {self.axis}")
         for side, m in (("agonist", self.agonist_muscle), ("antagonist", self.antagonist_muscle)):
             eps0 = self.eps0_agonist if side == "agonist" else self.eps0_antagonist
             if eps0 >= m.eps_max:
@@ -148,7 +159,7 @@ class ValveConfig(_Strict):
 
 
 class EndEffectorConfig(_Strict):
-    offset_m: Vec3 = Field(description="end-effector point in the last link frame, m")
+    offset_m: Position3 = Field(description="end-effector point in the last link frame, m")
     load_kg: float = Field(default=0.0, ge=0.0, le=50.0)
 
 
@@ -172,20 +183,52 @@ class RobotConfig(_Strict):
         return self
 
 
+def _is_union_tag(part: object) -> bool:
+    """Whether a location part names a union member (``float``, ``list[constrained-float]``)."""
+    return isinstance(part, str) and ("float" in part or "[" in part or part in ("int", "str"))
+
+
+def _message(e: dict) -> str:
+    msg = e["msg"].removeprefix("Value error, ")
+    if e["type"] == "extra_forbidden":
+        return "unknown key (check the spelling; see the embedded robots for the schema)"
+    if e["type"] == "missing":
+        return "missing required field"
+    if e["type"] == "finite_number":
+        return "must be a finite number (NaN and inf are refused)"
+    if e["type"] in ("float_type", "int_type") and isinstance(e.get("input"), str):
+        return "must be a number, not a string (write 2.7, not \"2.7\")"
+    return msg
+
+
 def _format_error(err: ValidationError, source: str) -> str:
-    lines = []
+    """One line naming each bad field; of a union (scalar or list), the member that fits."""
+    entries = []
     for e in err.errors():
-        loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in e["loc"])
-        loc = loc.replace(".[", "[")
-        msg = e["msg"].removeprefix("Value error, ")
-        if e["type"] == "extra_forbidden":
-            msg = "unknown key (check the spelling; see the embedded robots for the schema)"
-        elif e["type"] == "missing":
-            msg = "missing required field"
+        parts = list(e["loc"])
+        tagged = [i for i, p in enumerate(parts) if _is_union_tag(p)]
+        union_key = tuple(parts[:tagged[0]]) if tagged else None
+        parts = [p for p in parts if not _is_union_tag(p)]
+        loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in parts)
+        entries.append((loc.replace(".[", "["), e, union_key))
+    # of a union (a number or a list), keep the member's real complaints; if every member
+    # was refused for its type only, keep the first of those
+    type_only = ("float_type", "list_type")
+    keep = []
+    for i, (loc, e, key) in enumerate(entries):
+        if key is not None and e["type"] in type_only:
+            same = [(j, o) for j, (_, o, k) in enumerate(entries) if k == key]
+            if any(o["type"] not in type_only for _, o in same) or same[0][0] != i:
+                continue
+        keep.append((loc, e))
+    lines = []
+    for loc, e in keep:
         got = e.get("input")
         got_txt = "" if e["type"] in ("missing", "extra_forbidden") or isinstance(got, dict) \
             else f" (got {got!r})"
-        lines.append(f"{loc or '<root>'}: {msg}{got_txt}")
+        line = f"{loc or '<root>'}: {_message(e)}{got_txt}"
+        if line not in lines:
+            lines.append(line)
     return f"invalid robot config {source}: " + "; ".join(lines)
 
 

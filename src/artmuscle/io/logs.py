@@ -24,8 +24,15 @@ the first angle signal; span: the time covered by all signals): angles, rates an
 pressures by linear interpolation, commands by zero-order hold (they are piecewise constant).
 Cells that are empty or not numbers, and times that do not increase, are reported with their
 line numbers (the header is line 1) rather than dropped. A window ``LOG.csv@T0:T1`` keeps
-only the samples with ``T0 <= t <= T1`` in the log's own time; only rows in the window are
-checked. Units inside are SI (rad, rad/s, Pa, s).
+only the samples with ``T0 <= t <= T1`` in the log's own time (seconds); only rows in the
+window are checked. Units inside are SI (rad, rad/s, Pa, s).
+
+Time columns are in seconds unless ``time_unit`` (CLI ``--time-unit``) says ms, us or ns. Before
+any grid is built the sampling is checked (:func:`check_sampling`): a median interval outside
+[10 us, 1 s] (a column in another unit) or a span needing more than 4 grid samples per logged
+one (one absurd timestamp) is an error naming the column. Only the columns used are read, with
+numpy's C parser (:mod:`artmuscle.io.columns`), and a grid longer than ``max_samples``
+(default 100 000) is decimated by an integer factor, recorded in ``MotionLog.decimation``.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from artmuscle.errors import InputError
+from artmuscle.io.columns import Column, read_columns, read_header
 from artmuscle.units import PA_PER_BAR
 
 _SIGNAL_RE = re.compile(r"^(q|dq|pdes|p)(\d+)_(rad_s|deg_s|rad|deg|bar|kpa|pa)$")
@@ -50,6 +58,17 @@ _UNITS = {
 }
 #: How many offending line numbers a message lists before "...".
 _MAX_LISTED = 8
+#: Seconds per unit of a time column (``--time-unit``).
+TIME_UNITS = {"s": 1.0, "ms": 1.0e-3, "us": 1.0e-6, "ns": 1.0e-9}
+#: Accepted median sample interval of a log, s (100 kHz .. 1 Hz): outside it the time column
+#: is almost surely in another unit, and the fit's RK4 substeps (~10 ms each) would explode.
+MIN_SAMPLE_INTERVAL_S = 1.0e-5
+MAX_SAMPLE_INTERVAL_S = 1.0
+#: Most uniform-grid samples per logged sample of the reference angle (gaps, absurd stamps).
+MAX_GAP_RATIO = 4
+#: Default bound on the samples of one resampled log (``--max-samples``); longer logs are
+#: decimated (100 000 samples: 1000 s at 100 Hz, ~10 MB of arrays for a 7-DoF arm).
+DEFAULT_MAX_SAMPLES = 100_000
 
 
 @dataclass(frozen=True)
@@ -131,6 +150,9 @@ class MotionLog:
         dq_rad_s: ``(N, n)`` joint rates or NaN.
         pdes_pa: ``(N, 2n)`` commanded pressures or NaN.
         p_pa: ``(N, 2n)`` measured pressures or NaN.
+        decimation: the grid keeps every ``decimation``-th sample of the full-rate grid
+            (1: all; more when the log exceeds ``max_samples``).
+        full_samples: samples of the full-rate grid, before decimation.
     """
 
     label: str
@@ -140,6 +162,8 @@ class MotionLog:
     dq_rad_s: np.ndarray
     pdes_pa: np.ndarray
     p_pa: np.ndarray
+    decimation: int = 1
+    full_samples: int = 0
 
     @property
     def n_samples(self) -> int:
@@ -149,48 +173,6 @@ class MotionLog:
 def _lines(rows: list[int]) -> str:
     shown = ", ".join(str(r) for r in rows[:_MAX_LISTED])
     return shown + (f", ... ({len(rows)} in all)" if len(rows) > _MAX_LISTED else "")
-
-
-def _read_table(path: Path, label: str) -> tuple[list[str], list[list[str]]]:
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise InputError(f"log {label!r}: file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"log {label!r}: cannot read it as a CSV text file ({e})") from None
-    if len(rows) < 3:
-        raise InputError(f"log {label!r}: needs a header row and at least 2 data rows, "
-                         f"found {max(len(rows) - 1, 0)} data rows")
-    header = [h.strip() for h in rows[0]]
-    return header, rows[1:]
-
-
-def _column(header: list[str], rows: list[list[str]], col: str, label: str,
-            what: str) -> tuple[np.ndarray, list[int], list[int]]:
-    """Values of one column, with the line numbers of empty and of non-numeric cells."""
-    if col not in header:
-        cols = ", ".join(repr(h) for h in header[:20])
-        raise InputError(f"log {label!r}: {what}: column {col!r} not found (columns: {cols})")
-    j = header.index(col)
-    vals = np.full(len(rows), np.nan)
-    empty: list[int] = []
-    bad: list[int] = []
-    for i, row in enumerate(rows):
-        cell = row[j].strip() if j < len(row) else ""
-        if cell == "":
-            empty.append(i)
-            continue
-        try:
-            v = float(cell)
-        except ValueError:
-            bad.append(i)
-            continue
-        if not math.isfinite(v):
-            bad.append(i)
-        else:
-            vals[i] = v
-    return vals, empty, bad
 
 
 def _clean_time(t: np.ndarray, empty: list[int], bad: list[int], label: str,
@@ -218,29 +200,9 @@ def _clean_time(t: np.ndarray, empty: list[int], bad: list[int], label: str,
     return t
 
 
-def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] | None = None,
-             time_col: str | None = None,
-             time_col_of: dict[str, str] | None = None) -> MotionLog:
-    """Read a native or mapped CSV log and resample it onto one uniform grid.
-
-    Args:
-        source: a :class:`LogSource` or a log argument (``LOG.csv`` or ``LOG.csv@T0:T1``).
-        n_joints: joints of the arm (signal indices are checked against it).
-        mapping: ``{SIGNAL: COLUMN}`` for foreign logs (``--map``); columns already named
-            like native signals are picked up too, the mapping wins on conflicts.
-        time_col: the shared time column, s (``--time-col``, default ``t_s``).
-        time_col_of: ``{SIGNAL: COLUMN}``, a time column per signal (``--time-col-of``).
-
-    Returns:
-        The :class:`MotionLog` (SI units).
-
-    Raises:
-        InputError: missing file or column, unknown signal, empty or non-numeric cells,
-            non-increasing time, a window with no samples.
-    """
-    src = parse_log_argument(source) if isinstance(source, str) else source
-    label = src.label
-    header, rows = _read_table(src.path, label)
+def _signals(header: list[str], mapping: dict[str, str] | None, label: str,
+             n_joints: int) -> dict[str, tuple[Signal, str]]:
+    """``{kind+index: (signal, column)}`` of the native columns and the ``--map`` entries."""
     signals: dict[str, tuple[Signal, str]] = {}
     for col in header:
         if _SIGNAL_RE.match(col.lower()):
@@ -259,34 +221,101 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
             raise InputError(f"log {label!r}: signal {sig.name!r} refers to {sig.kind} index "
                              f"{sig.index}, but the robot has {n_joints} joints ({key[0]} "
                              f"indices 1..{limit})")
-    per_signal_time = {}
+    if not any(sig.kind == "q" for sig, _ in signals.values()):
+        raise InputError(f"log {label!r}: no joint angle signal; native logs name it "
+                         f"q<i>_rad, foreign logs map one with --map q<i>_rad=COLUMN "
+                         f"(or q<i>_deg for degrees)")
+    return signals
+
+
+def _time_columns(signals: dict[str, tuple[Signal, str]], header: list[str], label: str,
+                  time_col: str | None, time_col_of: dict[str, str] | None) -> dict[str, str]:
+    """``{kind+index: time column}``, every column checked to exist."""
+    per_signal: dict[str, str] = {}
     for sig_name, col in (time_col_of or {}).items():
         sig = parse_signal(sig_name, flag="--time-col-of")
-        per_signal_time[f"{sig.kind}{sig.index}"] = col
-    for key in per_signal_time:
+        per_signal[f"{sig.kind}{sig.index}"] = col
+    for key in per_signal:
         if key not in signals:
             raise InputError(f"--time-col-of: signal {key!r} is not mapped or present in log "
                              f"{label!r}; map it with --map first")
-    shared_time = time_col if time_col is not None else ("t_s" if "t_s" in header else None)
-
-    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for key, (sig, col) in signals.items():
-        tcol = per_signal_time.get(key, shared_time)
+    shared = time_col if time_col is not None else ("t_s" if "t_s" in header else None)
+    out = {}
+    for key, (sig, _) in signals.items():
+        tcol = per_signal.get(key, shared)
         if tcol is None:
             raise InputError(f"log {label!r}: no time for signal {sig.name!r}; give "
                              f"--time-col COLUMN or --time-col-of {sig.name}=COLUMN")
-        t, t_empty, t_bad = _column(header, rows, tcol, label, f"time of {sig.name}")
-        t = _clean_time(t, t_empty, t_bad, label, tcol)
-        v, empty, bad = _column(header, rows, col, label, f"signal {sig.name}")
-        v = v[:len(t)]
+        if tcol not in header:
+            cols = ", ".join(repr(h) for h in header[:20])
+            raise InputError(f"log {label!r}: time of {sig.name}: column {tcol!r} not found "
+                             f"(columns: {cols})")
+        out[key] = tcol
+    return out
+
+
+def time_factor(time_unit: str) -> float:
+    """Seconds per unit of ``--time-unit`` (s, ms, us, ns); InputError naming the flag."""
+    if time_unit not in TIME_UNITS:
+        raise InputError(f"--time-unit {time_unit!r}: allowed {', '.join(TIME_UNITS)}")
+    return TIME_UNITS[time_unit]
+
+
+def check_sampling(t_s: np.ndarray, rows: np.ndarray, label: str, col: str,
+                   time_unit: str = "s") -> float:
+    """Median sample interval (s) of a time signal, checked before any grid is built.
+
+    Args:
+        t_s: ``(K,)`` increasing times, s, of the samples used.
+        rows: ``(K,)`` their 0-based data-row indices (for the line numbers of messages).
+        label, col: the log and its time column (named in messages).
+        time_unit: the unit the column was read in (``--time-unit``).
+
+    Raises:
+        InputError: an interval outside [MIN_SAMPLE_INTERVAL_S, MAX_SAMPLE_INTERVAL_S] (a
+            column in ms, us or ns read as s, or the reverse), or a span that would need more
+            than MAX_GAP_RATIO grid samples per logged one (one absurd timestamp).
+    """
+    dt = float(np.median(np.diff(t_s)))
+    if not MIN_SAMPLE_INTERVAL_S <= dt <= MAX_SAMPLE_INTERVAL_S:
+        raise InputError(
+            f"log {label!r}: time column {col!r}: the median sample interval is {dt:g} s "
+            f"(read with --time-unit {time_unit}), outside [{MIN_SAMPLE_INTERVAL_S:g}, "
+            f"{MAX_SAMPLE_INTERVAL_S:g}] s; if the column is not in {time_unit}, give "
+            f"--time-unit {'|'.join(TIME_UNITS)}")
+    n_grid = (t_s[-1] - t_s[0]) / dt + 1.0
+    if n_grid > MAX_GAP_RATIO * len(t_s):
+        k = int(np.argmax(np.diff(t_s)))
+        raise InputError(
+            f"log {label!r}: time column {col!r} jumps from {t_s[k]:g} s to {t_s[k + 1]:g} s "
+            f"on line {int(rows[k + 1]) + 2} ({(t_s[k + 1] - t_s[k]) / dt:.3g} sample "
+            f"intervals of {dt:g} s): a uniform grid would need {n_grid:.3g} samples for "
+            f"the {len(t_s)} logged (at most {MAX_GAP_RATIO}x); fix or delete that row, or "
+            f"choose a window LOG.csv@T0:T1 that excludes it")
+    return dt
+
+
+def _series(src: LogSource, cols: dict[str, Column], signals: dict[str, tuple[Signal, str]],
+            times: dict[str, str], factor: float
+            ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``{key: (t_s, value_si, row indices)}`` of every signal inside the window."""
+    label = src.label
+    series = {}
+    for key, (sig, col) in signals.items():
+        tcol = times[key]
+        tc = cols[tcol]
+        t = _clean_time(tc.values * factor, tc.empty, tc.bad, label, tcol)
+        vc = cols[col]
+        v = vc.values[:len(t)]
         lo = -np.inf if src.t0_s is None else src.t0_s
         hi = np.inf if src.t1_s is None else src.t1_s
         inside = (t >= lo - 1e-12) & (t <= hi + 1e-12)
-        holes = [i for i in empty + bad if i < len(t) and inside[i]]
+        holes = [i for i in vc.empty + vc.bad if i < len(t) and inside[i]]
         if holes:
             lines = sorted(i + 2 for i in holes)
-            kinds = "non-numeric" if not [i for i in holes if i in set(empty)] else \
-                "empty" if not [i for i in holes if i in set(bad)] else "empty or non-numeric"
+            kinds = "non-numeric" if not [i for i in holes if i in set(vc.empty)] else \
+                "empty" if not [i for i in holes if i in set(vc.bad)] else \
+                "empty or non-numeric"
             raise InputError(f"log {label!r}: column {col!r} ({sig.name}) has {kinds} cells "
                              f"on lines {_lines(lines)}; fix or delete those rows, or choose a "
                              f"window LOG.csv@T0:T1 that excludes them")
@@ -294,21 +323,60 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
             raise InputError(f"log {label!r}: fewer than 2 samples of {sig.name} inside the "
                              f"window [{src.t0_s}, {src.t1_s}] s (its time spans "
                              f"{t[0]:g} .. {t[-1]:g} s)")
-        series[key] = (t[inside], v[inside] * sig.factor)
+        series[key] = (t[inside], v[inside] * sig.factor, np.nonzero(inside)[0])
+    return series
 
+
+def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] | None = None,
+             time_col: str | None = None, time_col_of: dict[str, str] | None = None,
+             time_unit: str = "s", max_samples: int | None = DEFAULT_MAX_SAMPLES) -> MotionLog:
+    """Read a native or mapped CSV log and resample it onto one uniform grid.
+
+    Args:
+        source: a :class:`LogSource` or a log argument (``LOG.csv`` or ``LOG.csv@T0:T1``; the
+            window in seconds whatever ``time_unit``).
+        n_joints: joints of the arm (signal indices are checked against it).
+        mapping: ``{SIGNAL: COLUMN}`` for foreign logs (``--map``); columns already named
+            like native signals are picked up too, the mapping wins on conflicts.
+        time_col: the shared time column (``--time-col``, default ``t_s``).
+        time_col_of: ``{SIGNAL: COLUMN}``, a time column per signal (``--time-col-of``).
+        time_unit: unit of every time column: s, ms, us or ns (``--time-unit``).
+        max_samples: the grid keeps at most this many samples (``--max-samples``): a longer
+            log is decimated by the smallest integer factor that fits (``decimation``);
+            None keeps every sample.
+
+    Returns:
+        The :class:`MotionLog` (SI units).
+
+    Raises:
+        InputError: missing file or column, unknown signal, empty or non-numeric cells,
+            non-increasing time, a sample interval or a time span out of range (see
+            :func:`check_sampling`), a window with no samples.
+    """
+    factor = time_factor(time_unit)
+    if max_samples is not None and max_samples < 2:
+        raise InputError(f"--max-samples must be at least 2, got {max_samples}")
+    src = parse_log_argument(source) if isinstance(source, str) else source
+    label = src.label
+    header = read_header(src.path, label)
+    signals = _signals(header, mapping, label, n_joints)
+    times = _time_columns(signals, header, label, time_col, time_col_of)
+    cols = read_columns(src.path, label, header,
+                        [c for _, c in signals.values()] + list(times.values()))
+    series = _series(src, cols, signals, times, factor)
     q_keys = sorted((k for k in series if signals[k][0].kind == "q"),
                     key=lambda k: signals[k][0].index)
-    if not q_keys:
-        raise InputError(f"log {label!r}: no joint angle signal; native logs name it "
-                         f"q<i>_rad, foreign logs map one with --map q<i>_rad=COLUMN "
-                         f"(or q<i>_deg for degrees)")
-    t_ref = series[q_keys[0]][0]
-    dt = float(np.median(np.diff(t_ref)))
+    t_ref, _, rows_ref = series[q_keys[0]]
+    dt = check_sampling(t_ref, rows_ref, label, times[q_keys[0]], time_unit)
     t_start = max(s[0][0] for s in series.values())
     t_end = min(s[0][-1] for s in series.values())
     if not t_end - t_start >= dt:
         raise InputError(f"log {label!r}: the signals share no common time span "
                          f"(latest start {t_start:g} s, earliest end {t_end:g} s)")
+    n_full = math.floor((t_end - t_start) / dt + 1e-6) + 1
+    decimation = 1 if max_samples is None or n_full <= max_samples else \
+        math.ceil(n_full / max_samples)
+    dt *= decimation
     n = math.floor((t_end - t_start) / dt + 1e-6) + 1
     grid = t_start + dt * np.arange(n)
 
@@ -317,7 +385,7 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
 
     out = {"q": blank(n_joints), "dq": blank(n_joints), "pdes": blank(2 * n_joints),
            "p": blank(2 * n_joints)}
-    for key, (t, v) in series.items():
+    for key, (t, v, _) in series.items():
         sig = signals[key][0]
         if sig.kind == "pdes":
             idx = np.searchsorted(t, grid + 1e-9 * dt, side="right") - 1
@@ -326,8 +394,8 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
             col = np.interp(grid, t, v)
         out[sig.kind][:, sig.index - 1] = col
     return MotionLog(label=label, t_s=grid, dt_s=dt, q_rad=out["q"], dq_rad_s=out["dq"],
-                     pdes_pa=out["pdes"], p_pa=out["p"])
-
+                     pdes_pa=out["pdes"], p_pa=out["p"], decimation=decimation,
+                     full_samples=n_full)
 
 def write_native_log(path: Path | str, t_s: np.ndarray, q_rad: np.ndarray,
                      pdes_pa: np.ndarray, dq_rad_s: np.ndarray | None = None,
