@@ -70,3 +70,55 @@ def test_roundtrip_through_a_user_file(tmp_path):
     p.write_text(embedded_toml("thesis_arm_7dof"))
     assert load_robot(p).n_joints == 7
     assert tomllib.loads(p.read_text())["name"] == "thesis_arm_7dof"
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("mass_kg = 2.7", 'mass_kg = "2.7"', 'joints[0].link.mass_kg: must be a number, not a '
+                                             'string'),
+        ("mass_kg = 2.7", "mass_kg = true", "joints[0].link.mass_kg"),
+        ("com_m = [0.0, 0.0, -0.125]", 'com_m = [0.0, "0", -0.125]', "joints[0].link.com_m[1]"),
+        ("com_m = [0.0, 0.0, -0.125]", "com_m = [0.0, 0.0, 1e9]",
+         "joints[0].link.com_m[2]: Input should be less than or equal to 10"),
+        ("inertia_kg_m2 = 0.02", "inertia_kg_m2 = [0.02, 0.0, 0.02]",
+         "joints[0].link.inertia_kg_m2[1]: Input should be greater than 0"),
+        ("inertia_kg_m2 = 0.02", "inertia_kg_m2 = inf", "joints[0].link.inertia_kg_m2: must be "
+                                                        "a finite number"),
+        ("limits_deg = [-28.5, 114.6]", "limits_deg = [-28.5, 1000.0]",
+         "joints[0].limits_deg[1]: Input should be less than or equal to 360"),
+        ("gravity_m_s2 = 9.81", "gravity_m_s2 = nan", "gravity_m_s2: must be a finite number"),
+        ("max_bar = 5.0", "max_bar = inf", "pressure.max_bar: must be a finite number"),
+    ],
+)
+def test_strict_numbers_finite_and_positive(tmp_path, old, new, needle):
+    path = write_modified(tmp_path, old, new)
+    with pytest.raises(ConfigError) as exc:
+        load_robot(path)
+    assert needle in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+def test_integers_are_still_numbers(tmp_path):
+    path = write_modified(tmp_path, "mass_kg = 2.7", "mass_kg = 3")
+    assert robot_config(path).joints[0].link.mass_kg == 3.0
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("name = " + "[" * 50_000 + "]" * 50_000, "nested too deep"),
+    ("x = " + "{a = " * 50_000 + "1" + "}" * 50_000, "nested too deep"),
+    ("x." + ".".join(["a"] * 50_000) + " = 1", "a key nested 50001 deep"),
+    ("[" + ".".join(["t"] * 40) + "]\nx = 1", "a key nested 40 deep"),
+])
+def test_deeply_nested_toml_is_a_config_error(tmp_path, text, needle):
+    p = tmp_path / "deep.toml"
+    p.write_text(text + "\n")
+    with pytest.raises(ConfigError, match=needle):
+        load_robot(p)
+
+
+def test_oversized_file_is_refused_unread(tmp_path):
+    p = tmp_path / "big.toml"
+    p.write_text("# " + "x" * 1_100_000 + "\n")
+    with pytest.raises(ConfigError, match="too large for a robot description"):
+        load_robot(p)

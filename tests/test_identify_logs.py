@@ -161,3 +161,71 @@ def test_missing_file_and_missing_time(tmp_path):
     _write(path, ["a", "b"], [["1", "2"], ["2", "3"], ["3", "4"]])
     with pytest.raises(InputError, match="no time for signal"):
         read_log(str(path), 1, mapping={"q1_rad": "a"})
+
+
+# ------------------------------------------------------- units, sampling bounds, big logs
+@pytest.mark.parametrize("unit, scale", [("ms", 1e3), ("us", 1e6), ("ns", 1e9)])
+def test_time_unit_reads_the_same_log(tmp_path, unit, scale):
+    path, t, q, _dq, pdes = _native(tmp_path)
+    scaled = tmp_path / f"{unit}.csv"
+    write_native_log(scaled, t * scale, q, pdes)
+    log = read_log(str(scaled), 2, time_unit=unit)
+    ref = read_log(str(path), 2)
+    np.testing.assert_allclose(log.t_s, ref.t_s, atol=1e-9)
+    np.testing.assert_allclose(log.q_rad, ref.q_rad, atol=1e-9)
+    with pytest.raises(InputError, match=r"time column 't_s'.*--time-unit s\|ms\|us\|ns"):
+        read_log(str(scaled), 2)  # read as seconds: the interval is absurd
+    # a window stays in seconds whatever the unit of the column
+    assert read_log(f"{scaled}@0.1:0.2", 2, time_unit=unit).n_samples == 11
+
+
+def test_unknown_time_unit_names_the_flag(tmp_path):
+    path, *_ = _native(tmp_path)
+    with pytest.raises(InputError, match=r"--time-unit 'min': allowed s, ms, us, ns"):
+        read_log(str(path), 2, time_unit="min")
+
+
+def test_one_absurd_timestamp_is_refused_before_any_grid(tmp_path):
+    _, t, q, _dq, pdes = _native(tmp_path)
+    t = t.copy()
+    t[-1] = 1.0e7
+    path = tmp_path / "absurd.csv"
+    write_native_log(path, t, q, pdes)
+    with pytest.raises(InputError, match=r"'t_s' jumps from 0.48 s to 1e\+07 s on line 51"):
+        read_log(str(path), 2)
+    # the same log without its last row, or windowed before it, is fine
+    assert read_log(f"{path}@:0.48", 2).n_samples == 49
+
+
+def test_a_short_pause_is_not_an_absurd_timestamp(tmp_path):
+    _, t, q, _dq, pdes = _native(tmp_path, n=100)
+    t = np.concatenate([t[:50], t[50:] + 0.5])  # 0.5 s pause: 50 missing samples of 100
+    path = tmp_path / "pause.csv"
+    write_native_log(path, t, q, pdes)
+    assert read_log(str(path), 2).n_samples == 150
+
+
+def test_long_log_is_decimated_and_says_so(tmp_path):
+    path, t, q, _dq, pdes = _native(tmp_path, n=1000, dt=0.001)
+    full = read_log(str(path), 2)
+    assert full.decimation == 1 and full.full_samples == 1000
+    log = read_log(str(path), 2, max_samples=300)
+    assert log.decimation == 4 and log.full_samples == 1000
+    assert log.n_samples == 250 and log.dt_s == pytest.approx(0.004)
+    np.testing.assert_allclose(log.q_rad, full.q_rad[::4], atol=1e-12)
+    assert read_log(str(path), 2, max_samples=None).n_samples == 1000
+
+
+def test_fast_and_exact_readers_agree(tmp_path):
+    """A blank line sends the file through the exact csv pass: same values as numpy's."""
+    from artmuscle.io.columns import _fast, _slow, read_header
+
+    path, *_ = _native(tmp_path)
+    header = read_header(path, "x")
+    idx = list(range(len(header)))
+    fast = _fast(path, idx)
+    assert fast is not None
+    slow = _slow(path, "x", idx)
+    np.testing.assert_array_equal(fast, np.stack([c.values for c in slow], axis=1))
+    path.write_text(path.read_text() + "\n\n")
+    assert _fast(path, idx) is None  # blank lines: the line numbers need the exact pass

@@ -52,8 +52,12 @@ def sweep(
     def job() -> None:
         from artmuscle.design import load_spec, run_sweep
         from artmuscle.design.plots import sweep_figures
+        from artmuscle.design.spec import duration_warning
 
         spec = load_spec(spec_path)
+        warning = duration_warning(spec, workers)
+        if warning is not None:
+            err_console.print(f"[yellow]warning:[/] {warning}", highlight=False)
         if ray_address is not None and backend != "ray":
             raise InputError("--ray-address needs --backend ray")
         out_dir = prepare_out(out or Path("out") / "design" / spec_path.stem)

@@ -2,14 +2,15 @@
 
     artmuscle identify LOG.csv [LOG.csv ...] [--robot BASE] [--joint NAME]
         [--hold NAME=ANGLE_RAD] [--free PARAM,...] [--map SIGNAL=COLUMN ...]
-        [--time-col COL | --time-col-of SIGNAL=COLUMN ...] [--holdout LOG.csv ...]
-        [--out DIR] [--json]
+        [--time-col COL | --time-col-of SIGNAL=COLUMN ...] [--time-unit s|ms|us|ns]
+        [--max-samples N] [--holdout LOG.csv ...] [--out DIR] [--json]
 
 Any log argument may end in ``@T0:T1`` (seconds, the log's own time) to use only that window.
 With ``--json`` one document on stdout with the keys ``parameters`` (name -> SI value, null when
 unidentifiable), ``fit_percent`` and ``holdout_fit_percent`` (log argument -> %),
 ``rms_error_rad``, ``iterations``, ``robot_config`` (the written TOML, with ``--out``) and
-details (``identifiability``, ``unidentifiable``, ``hysteresis_caveat``, ...). With ``--out``:
+details (``identifiability``, ``unidentifiable``, ``hysteresis_caveat``, ``decimated``: log
+argument -> factor and sample counts of the logs thinned to ``--max-samples``). With ``--out``:
 ``robot.toml`` (the fitted robot, accepted by ``--robot``), ``fit_overlay.png``,
 ``holdout_overlay.png`` and ``identify.json``.
 """
@@ -18,7 +19,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
@@ -35,6 +38,57 @@ from artmuscle.cli._common import (
     to_jsonable,
 )
 from artmuscle.errors import InputError
+
+if TYPE_CHECKING:
+    from artmuscle.io.logs import MotionLog
+
+#: Most RK4 steps one simulation of all logs may take (logs x longest log x substeps): the
+#: forward-mode Jacobian multiplies it by the free parameters at every LM step.
+MAX_RK4_STEPS = 2_000_000
+
+
+def check_work(logs: Sequence[MotionLog], substeps: int | None,
+               default_substeps: Callable[[float], int]) -> int:
+    """The RK4 substeps per sample, after checking the size of the fit before any tracing.
+
+    Args:
+        logs: the fitted and held-out :class:`~artmuscle.io.logs.MotionLog` objects.
+        substeps: ``--substeps`` (None: the default for the shortest sample interval).
+        default_substeps: ``dt_s -> substeps`` (the fit's default rule).
+
+    Raises:
+        InputError: more than 100 substeps per sample, or more than MAX_RK4_STEPS in all,
+            naming the flags that shrink it.
+    """
+    shortest = min(logs, key=lambda log: log.dt_s)
+    sub = default_substeps(shortest.dt_s) if substeps is None else int(substeps)
+    if sub > 100:
+        raise InputError(f"log {shortest.label!r}: a sample interval of {shortest.dt_s:g} s "
+                         f"needs {sub} RK4 substeps per sample (at most 100); check "
+                         f"--time-unit or give --substeps 1..100")
+    longest = max(log.n_samples for log in logs)
+    steps = len(logs) * longest * sub
+    if steps > MAX_RK4_STEPS:
+        raise InputError(f"the fit would integrate {steps:.3g} RK4 steps per simulation "
+                         f"({len(logs)} logs x {longest} samples x {sub} substeps), more than "
+                         f"{MAX_RK4_STEPS:.3g}; lower --max-samples or --substeps, or fit a "
+                         f"window LOG.csv@T0:T1")
+    return sub
+
+
+def _decimated(logs: Sequence[MotionLog]) -> dict[str, dict]:
+    """``{label: {...}}`` of the logs thinned to ``--max-samples``, each warned on stderr."""
+    out = {}
+    for log in logs:
+        if log.decimation > 1:
+            out[log.label] = {"factor": log.decimation, "samples": log.full_samples,
+                              "samples_used": log.n_samples, "dt_s": log.dt_s}
+            err_console.print(
+                f"[yellow]warning:[/] log {log.label!r}: {log.full_samples} samples, "
+                f"decimated by {log.decimation} to {log.n_samples} (dt = {log.dt_s:g} s) to "
+                f"bound memory; raise --max-samples or fit a window LOG.csv@T0:T1",
+                highlight=False)
+    return out
 
 
 def _hold_angles(names: tuple[str, ...], items: list[str] | None) -> dict[int, float]:
@@ -133,6 +187,10 @@ def register(app: typer.Typer) -> None:
                                      "(default t_s)."),
         time_col_of: list[str] = typer.Option(None, "--time-col-of", help="SIGNAL=COLUMN: "
                                               "a time column per signal (repeatable)."),
+        time_unit: str = typer.Option("s", "--time-unit", help="Unit of the time columns: "
+                                      "s, ms, us or ns (windows @T0:T1 stay in s)."),
+        max_samples: int = typer.Option(100_000, "--max-samples", help="Samples kept per "
+                                        "log; longer logs are decimated (said on stderr)."),
         holdout: list[str] = typer.Option(None, "--holdout", help="Log predicted with the "
                                           "fitted parameters, reported apart (repeatable)."),
         out: Path = OutOption,
@@ -156,7 +214,7 @@ def register(app: typer.Typer) -> None:
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify import report
             from artmuscle.identify.params import free_parameters
-            from artmuscle.io.logs import parse_assignments, read_log
+            from artmuscle.io.logs import parse_assignments, read_log, time_factor
 
             if time_col is not None and time_col_of:
                 raise InputError("give either --time-col (one shared time column) or "
@@ -166,6 +224,8 @@ def register(app: typer.Typer) -> None:
             check_range("--max-relative-std", max_relative_std, 0.0, None, low_open=True)
             if substeps is not None:
                 check_range("--substeps", substeps, 1, 100)
+            check_range("--max-samples", max_samples, 100, 10_000_000)
+            time_factor(time_unit)
             out_dir = prepare_out(out)
             cfg = robot_config(robot)
             arm = load_robot(robot)
@@ -181,10 +241,13 @@ def register(app: typer.Typer) -> None:
 
             def read(arg: str):
                 return read_log(arg, arm.n_joints, mapping=cmap, time_col=time_col,
-                                time_col_of=tmap)
+                                time_col_of=tmap, time_unit=time_unit,
+                                max_samples=max_samples)
 
             fit_logs = [read(a) for a in logs]
             held_logs = [read(a) for a in holdout or []]
+            sub = check_work(fit_logs + held_logs, substeps, fit_mod.default_substeps)
+            decimated = _decimated(fit_logs + held_logs)
             _warn_constant(fit_logs, moving, names)
             with Progress(TextColumn("[bold]identify[/] {task.description}"), BarColumn(),
                           TextColumn("{task.completed:.0f}/{task.total:.0f} LM steps"),
@@ -197,7 +260,7 @@ def register(app: typer.Typer) -> None:
 
                 res = fit_mod.identify(arm, fit_logs, moving, specs, hold_rad=hold_rad,
                                        holdout=held_logs, n_starts=starts, max_steps=max_steps,
-                                       substeps=substeps, max_relative_std=max_relative_std,
+                                       substeps=sub, max_relative_std=max_relative_std,
                                        seed=seed, progress=tick)
                 bar.update(task, completed=max_steps)
             robot_path = None
@@ -213,6 +276,7 @@ def register(app: typer.Typer) -> None:
                         res.holdout, out_dir / "holdout_overlay.png", "held-out logs",
                         moving_names)))
             doc = report.summary(res, robot_config=robot_path, plots=plots)
+            doc["decimated"] = decimated
             if out_dir is not None:
                 (out_dir / "identify.json").write_text(
                     json.dumps(to_jsonable(doc), indent=2) + "\n", encoding="utf-8")

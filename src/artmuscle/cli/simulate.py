@@ -17,7 +17,7 @@ from artmuscle.cli._common import (
     prepare_out,
     run_command,
 )
-from artmuscle.errors import InputError, check_range
+from artmuscle.errors import InputError, SolverError, check_range
 
 
 def register(app: typer.Typer) -> None:
@@ -63,6 +63,7 @@ def simulate(
                             None if p1 is None else np.array(p1) * 1e5)
         tr = res.trajectory
         n = arm.n_joints
+        _check_finite(np.asarray(tr.ts), np.asarray(tr.xs), dt_s)
         settle = np.asarray(res.settling_time_s)
         doc = {
             "robot": arm.name,
@@ -99,3 +100,14 @@ def _pressures(flag: str, text: str, m: int, lo: float, hi: float) -> list[float
     for v in vals:
         check_range(flag, v, lo, hi, unit="bar")
     return vals
+
+
+def _check_finite(ts, xs, dt_s: float) -> None:
+    """SolverError (exit 1) at the first non-finite state: a report never says ``null``."""
+    import numpy as np
+
+    bad = ~np.all(np.isfinite(xs), axis=1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SolverError(f"the simulation diverged: non-finite state at t = {ts[k]:g} s "
+                          f"(step {k}); try a smaller --dt-s (now {dt_s:g} s)")

@@ -42,14 +42,14 @@ import hashlib
 import inspect
 import itertools
 import json
-import tomllib
+import math
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from artmuscle.config import robot_config
+from artmuscle.config import load_toml_text, robot_config
 from artmuscle.config.schema import RobotConfig
 from artmuscle.design.params import apply_design, resolve
 from artmuscle.errors import ConfigError
@@ -64,6 +64,14 @@ TASK_METRICS: dict[str, tuple[str, bool]] = {
 }
 #: Optional metric groups (``metrics = [...]`` in the spec).
 METRIC_GROUPS = ("cost", "air", "stiffness", "torque")
+#: Most design points of a sweep (a grid's product of levels, or ``sampling.n``): counted
+#: before any point is built (a 10 000^4 grid would be 8 GB of dicts before the first solve).
+MAX_POINTS = 1_000_000
+#: Rough solve time per horizon step and seed at ``max_iter = 100`` on one core, s: the
+#: acceptance sweep (N = 75, one seed) took 8 s a point on 2 loaded cores (docs/design.md).
+SECONDS_PER_STEP = 8.0 / 75.0
+#: A sweep estimated to take longer than this is announced with its estimate, s.
+WARN_SECONDS = 3600.0
 
 
 class _Strict(BaseModel):
@@ -143,6 +151,13 @@ class SweepSpec(_Strict):
             raise ValueError(f"parameter names must be unique, got {names}")
         if self.sampling.method != "grid" and self.sampling.n is None:
             raise ValueError(f"sampling.n is required for method {self.sampling.method!r}")
+        if self.sampling.method == "grid":
+            n = math.prod(p.levels for p in self.parameters)
+            if n > MAX_POINTS:
+                levels = " x ".join(str(p.levels) for p in self.parameters)
+                raise ValueError(f"parameters[*].levels: the grid has {levels} = {n:.3g} "
+                                 f"points, more than {MAX_POINTS}; use fewer levels or "
+                                 f"sampling.method = 'random' or 'lhs' with sampling.n")
         return self
 
     @property
@@ -156,9 +171,49 @@ class SweepSpec(_Strict):
     def robot_config(self) -> RobotConfig:
         return robot_config(self.robot)
 
+    @property
+    def n_points(self) -> int:
+        """Number of design points, counted without building them."""
+        if self.sampling.method == "grid":
+            return math.prod(p.levels for p in self.parameters)
+        assert self.sampling.n is not None  # checked by the validator
+        return self.sampling.n
+
     def points(self) -> list[dict[str, float]]:
         """The design points, in a fixed order (see :func:`sample_points`)."""
         return sample_points(self)
+
+
+def task_steps(task: TaskSpec) -> int:
+    """Horizon steps N of the spec's task (its options, else the factory's defaults)."""
+    from artmuscle import tasks
+
+    factory = {"reach": tasks.reach, "max-joint-speed": tasks.max_joint_speed,
+               "max-ee-speed": tasks.max_ee_speed, "throw": tasks.throw,
+               "kick": tasks.kick}[task.name]
+    params = inspect.signature(factory).parameters
+    horizon = float(task.options.get("horizon_s", params["horizon_s"].default))  # type: ignore[arg-type]
+    dt = float(task.options.get("dt_s", params["dt_s"].default))  # type: ignore[arg-type]
+    return max(round(horizon / dt), 1)
+
+
+def estimate_seconds(spec: SweepSpec, workers: int = 1) -> float:
+    """Rough wall time of a sweep, s: points x seeds x steps x SECONDS_PER_STEP, scaled by
+    ``max_iter / 100`` and divided among ``workers`` (order of magnitude only)."""
+    per_point = len(spec.task.seeds) * task_steps(spec.task) * SECONDS_PER_STEP * \
+        spec.task.max_iter / 100.0
+    return spec.n_points * per_point / max(workers, 1)
+
+
+def duration_warning(spec: SweepSpec, workers: int = 1) -> str | None:
+    """A warning naming the estimated duration when it exceeds WARN_SECONDS, else None."""
+    est = estimate_seconds(spec, workers)
+    if est <= WARN_SECONDS:
+        return None
+    return (f"the sweep has {spec.n_points} points ({len(spec.task.seeds)} seeds, "
+            f"N = {task_steps(spec.task)} steps, max_iter {spec.task.max_iter}): roughly "
+            f"{est / 3600.0:.3g} h with {max(workers, 1)} worker(s); interrupt it at any time "
+            f"(it resumes), or use fewer points or more --workers")
 
 
 def _format(err: ValidationError, source: str) -> str:
@@ -211,11 +266,13 @@ def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec TOML file."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"sweep spec {path}: file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"sweep spec {path}: not valid TOML ({e})") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"sweep spec {path}: cannot read it as a TOML text file ({e})") \
+            from None
+    data = load_toml_text(text, f"sweep spec {path}")
     return parse_spec(data, str(path), base_dir=path.parent)
 
 

@@ -112,7 +112,7 @@ def read_columns(path: Path, label: str, header: list[str], names: list[str]
     indices = [header.index(n) for n in names]
     data = _fast(path, indices)
     if data is not None:
-        cols = [Column(np.ascontiguousarray(data[:, c]), [], []) for c in range(len(names))]
+        cols = [Column(data[:, c], [], []) for c in range(len(names))]
     else:
         cols = _slow(path, label, indices)
     n_rows = len(cols[0].values) if cols else 0

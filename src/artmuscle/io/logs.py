@@ -261,13 +261,13 @@ def time_factor(time_unit: str) -> float:
     return TIME_UNITS[time_unit]
 
 
-def check_sampling(t_s: np.ndarray, rows: np.ndarray, label: str, col: str,
+def check_sampling(t_s: np.ndarray, first_row: int, label: str, col: str,
                    time_unit: str = "s") -> float:
     """Median sample interval (s) of a time signal, checked before any grid is built.
 
     Args:
         t_s: ``(K,)`` increasing times, s, of the samples used.
-        rows: ``(K,)`` their 0-based data-row indices (for the line numbers of messages).
+        first_row: 0-based data row of ``t_s[0]`` (for the line numbers of messages).
         label, col: the log and its time column (named in messages).
         time_unit: the unit the column was read in (``--time-unit``).
 
@@ -288,7 +288,7 @@ def check_sampling(t_s: np.ndarray, rows: np.ndarray, label: str, col: str,
         k = int(np.argmax(np.diff(t_s)))
         raise InputError(
             f"log {label!r}: time column {col!r} jumps from {t_s[k]:g} s to {t_s[k + 1]:g} s "
-            f"on line {int(rows[k + 1]) + 2} ({(t_s[k + 1] - t_s[k]) / dt:.3g} sample "
+            f"on line {first_row + k + 3} ({(t_s[k + 1] - t_s[k]) / dt:.3g} sample "
             f"intervals of {dt:g} s): a uniform grid would need {n_grid:.3g} samples for "
             f"the {len(t_s)} logged (at most {MAX_GAP_RATIO}x); fix or delete that row, or "
             f"choose a window LOG.csv@T0:T1 that excludes it")
@@ -297,33 +297,41 @@ def check_sampling(t_s: np.ndarray, rows: np.ndarray, label: str, col: str,
 
 def _series(src: LogSource, cols: dict[str, Column], signals: dict[str, tuple[Signal, str]],
             times: dict[str, str], factor: float
-            ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """``{key: (t_s, value_si, row indices)}`` of every signal inside the window."""
+            ) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
+    """``{key: (t_s, value_si, first row)}`` of every signal inside the window.
+
+    Times are strictly increasing, so a window is one slice: ``t_s`` is a view of the time
+    column (converted once per column), the row of sample ``k`` is ``first row + k``.
+    """
     label = src.label
+    lo = -np.inf if src.t0_s is None else src.t0_s - 1e-12
+    hi = np.inf if src.t1_s is None else src.t1_s + 1e-12
+    clean: dict[str, np.ndarray] = {}
     series = {}
     for key, (sig, col) in signals.items():
         tcol = times[key]
-        tc = cols[tcol]
-        t = _clean_time(tc.values * factor, tc.empty, tc.bad, label, tcol)
+        if tcol not in clean:
+            tc = cols[tcol]
+            values = tc.values if factor == 1.0 else tc.values * factor
+            clean[tcol] = _clean_time(values, tc.empty, tc.bad, label, tcol)
+        t = clean[tcol]
+        i0, i1 = int(np.searchsorted(t, lo, side="left")), int(np.searchsorted(t, hi, "right"))
         vc = cols[col]
-        v = vc.values[:len(t)]
-        lo = -np.inf if src.t0_s is None else src.t0_s
-        hi = np.inf if src.t1_s is None else src.t1_s
-        inside = (t >= lo - 1e-12) & (t <= hi + 1e-12)
-        holes = [i for i in vc.empty + vc.bad if i < len(t) and inside[i]]
+        holes = sorted(i for i in vc.empty + vc.bad if i0 <= i < i1)
         if holes:
-            lines = sorted(i + 2 for i in holes)
-            kinds = "non-numeric" if not [i for i in holes if i in set(vc.empty)] else \
-                "empty" if not [i for i in holes if i in set(vc.bad)] else \
-                "empty or non-numeric"
+            lines = [i + 2 for i in holes]
+            empty, bad = set(vc.empty), set(vc.bad)
+            kinds = "non-numeric" if not empty.intersection(holes) else \
+                "empty" if not bad.intersection(holes) else "empty or non-numeric"
             raise InputError(f"log {label!r}: column {col!r} ({sig.name}) has {kinds} cells "
                              f"on lines {_lines(lines)}; fix or delete those rows, or choose a "
                              f"window LOG.csv@T0:T1 that excludes them")
-        if inside.sum() < 2:
+        if i1 - i0 < 2:
             raise InputError(f"log {label!r}: fewer than 2 samples of {sig.name} inside the "
                              f"window [{src.t0_s}, {src.t1_s}] s (its time spans "
                              f"{t[0]:g} .. {t[-1]:g} s)")
-        series[key] = (t[inside], v[inside] * sig.factor, np.nonzero(inside)[0])
+        v = vc.values[i0:i1]
+        series[key] = (t[i0:i1], v if sig.factor == 1.0 else v * sig.factor, i0)
     return series
 
 
@@ -366,8 +374,8 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
     series = _series(src, cols, signals, times, factor)
     q_keys = sorted((k for k in series if signals[k][0].kind == "q"),
                     key=lambda k: signals[k][0].index)
-    t_ref, _, rows_ref = series[q_keys[0]]
-    dt = check_sampling(t_ref, rows_ref, label, times[q_keys[0]], time_unit)
+    t_ref, _, first_row = series[q_keys[0]]
+    dt = check_sampling(t_ref, first_row, label, times[q_keys[0]], time_unit)
     t_start = max(s[0][0] for s in series.values())
     t_end = min(s[0][-1] for s in series.values())
     if not t_end - t_start >= dt:

@@ -226,12 +226,24 @@ def _rest_state(arm: Arm, imap: InputMap, q: ArrayLike | None = None) -> tuple[A
     return arm.make_state(q_eq, pressures_pa=p), u
 
 
+#: Most steps N = horizon / dt of a task: iLQR keeps per-step states, controls, gains and
+#: Jacobians (some 13 kB a step for the 2-DoF arm, ~10x for the 7-DoF one), so 20 000 steps
+#: stay within a few GB; 60 s at 1 us would be 6e7 steps and ~770 GB.
+MAX_STEPS = 20_000
+
+
 def _n_steps(horizon_s: float, dt_s: float) -> int:
+    """Steps N of the horizon, checked (2 <= N <= MAX_STEPS) before anything is built."""
     check_range("--horizon-s", horizon_s, 0.0, 60.0, low_open=True, unit="s")
     check_range("--dt-s", dt_s, 0.0, 0.05, low_open=True, unit="s")
     n = round(horizon_s / dt_s)
     if n < 2:
         raise InputError(f"--horizon-s / --dt-s must give at least 2 steps; got {n}")
+    if n > MAX_STEPS:
+        raise InputError(f"--horizon-s / --dt-s give {n} steps ({horizon_s:g} s / "
+                         f"{dt_s:g} s), more than the {MAX_STEPS} a task may have; raise "
+                         f"--dt-s to at least {horizon_s / MAX_STEPS:.3g} s or shorten "
+                         f"--horizon-s")
     return n
 
 
