@@ -206,7 +206,7 @@ def test_a_short_pause_is_not_an_absurd_timestamp(tmp_path):
 
 
 def test_long_log_is_decimated_and_says_so(tmp_path):
-    path, t, q, _dq, pdes = _native(tmp_path, n=1000, dt=0.001)
+    path, *_ = _native(tmp_path, n=1000, dt=0.001)
     full = read_log(str(path), 2)
     assert full.decimation == 1 and full.full_samples == 1000
     log = read_log(str(path), 2, max_samples=300)
