@@ -3,7 +3,11 @@
     artmuscle identify LOG.csv [LOG.csv ...] [--robot BASE] [--joint NAME]
         [--hold NAME=ANGLE_RAD] [--free PARAM,...] [--map SIGNAL=COLUMN ...]
         [--time-col COL | --time-col-of SIGNAL=COLUMN ...] [--time-unit s|ms|us|ns]
-        [--max-samples N] [--holdout LOG.csv ...] [--out DIR] [--json]
+        [--max-samples N] [--topic /joint_states] [--holdout LOG.csv ...] [--out DIR] [--json]
+
+A log may be a ROS log (``.bag``, ``.mcap``, ``.db3`` or a rosbag2 folder; optional extra
+``ros``): ``--topic`` names its ``sensor_msgs/JointState`` topic and ``--map q2_rad=EF`` /
+``--map pdes3_bar=effort[6]`` map a joint's position by name / a slot of an array.
 
 Any log argument may end in ``@T0:T1`` (seconds, the log's own time) to use only that window.
 With ``--json`` one document on stdout with the keys ``parameters`` (name -> SI value, null when
@@ -191,6 +195,9 @@ def register(app: typer.Typer) -> None:
                                       "s, ms, us or ns (windows @T0:T1 stay in s)."),
         max_samples: int = typer.Option(100_000, "--max-samples", help="Samples kept per "
                                         "log; longer logs are decimated (said on stderr)."),
+        topic: str = typer.Option(None, "--topic", help="ROS logs (.bag, .mcap, .db3, "
+                                  "rosbag2 folder): the JointState topic (default "
+                                  "/joint_states)."),
         holdout: list[str] = typer.Option(None, "--holdout", help="Log predicted with the "
                                           "fitted parameters, reported apart (repeatable)."),
         out: Path = OutOption,
@@ -242,7 +249,7 @@ def register(app: typer.Typer) -> None:
             def read(arg: str):
                 return read_log(arg, arm.n_joints, mapping=cmap, time_col=time_col,
                                 time_col_of=tmap, time_unit=time_unit,
-                                max_samples=max_samples)
+                                max_samples=max_samples, topic=topic)
 
             fit_logs = [read(a) for a in logs]
             held_logs = [read(a) for a in holdout or []]

@@ -5,6 +5,10 @@ loop) names its columns ``t_s``, ``q<i>_rad``, ``dq<i>_rad_s`` (``i = 1..n``, jo
 shoulder), ``pdes<j>_bar`` and optionally ``p<j>_bar`` (``j = 1..2n``, per joint agonist
 first: ``pdes1`` = shoulder agonist); extra columns (``label``, ``late``) are ignored.
 
+ROS logs (``.bag``, ``.mcap``, ``.db3``, rosbag2 folders; optional package ``rosbags``) are
+read from one ``sensor_msgs/JointState`` topic, mapped the same way (see
+:mod:`artmuscle.io.rosbag` for their column names: ``EF``, ``effort[6]``, ...).
+
 Foreign logs are read through a mapping ``SIGNAL=COLUMN`` (CLI ``--map``), where ``SIGNAL`` is
 a signal name whose suffix gives the unit of that column:
 
@@ -47,6 +51,8 @@ import numpy as np
 
 from artmuscle.errors import InputError
 from artmuscle.io.columns import Column, read_columns, read_header
+from artmuscle.io.rosbag import TIME_COLUMN as ROS_TIME_COLUMN
+from artmuscle.io.rosbag import is_ros_log, read_joint_states
 from artmuscle.units import PA_PER_BAR
 
 _SIGNAL_RE = re.compile(r"^(q|dq|pdes|p)(\d+)_(rad_s|deg_s|rad|deg|bar|kpa|pa)$")
@@ -337,8 +343,9 @@ def _series(src: LogSource, cols: dict[str, Column], signals: dict[str, tuple[Si
 
 def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] | None = None,
              time_col: str | None = None, time_col_of: dict[str, str] | None = None,
-             time_unit: str = "s", max_samples: int | None = DEFAULT_MAX_SAMPLES) -> MotionLog:
-    """Read a native or mapped CSV log and resample it onto one uniform grid.
+             time_unit: str = "s", max_samples: int | None = DEFAULT_MAX_SAMPLES,
+             topic: str | None = None) -> MotionLog:
+    """Read a native or mapped CSV log, or a ROS log, and resample it onto one uniform grid.
 
     Args:
         source: a :class:`LogSource` or a log argument (``LOG.csv`` or ``LOG.csv@T0:T1``; the
@@ -352,6 +359,9 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
         max_samples: the grid keeps at most this many samples (``--max-samples``): a longer
             log is decimated by the smallest integer factor that fits (``decimation``);
             None keeps every sample.
+        topic: of a ROS log (``.bag``, ``.mcap``, ``.db3`` or a rosbag2 folder), the
+            ``sensor_msgs/JointState`` topic read (``--topic``, default ``/joint_states``);
+            its columns are named as in :mod:`artmuscle.io.rosbag`. CSV logs ignore it.
 
     Returns:
         The :class:`MotionLog` (SI units).
@@ -366,11 +376,19 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
         raise InputError(f"--max-samples must be at least 2, got {max_samples}")
     src = parse_log_argument(source) if isinstance(source, str) else source
     label = src.label
-    header = read_header(src.path, label)
-    signals = _signals(header, mapping, label, n_joints)
-    times = _time_columns(signals, header, label, time_col, time_col_of)
-    cols = read_columns(src.path, label, header,
-                        [c for _, c in signals.values()] + list(times.values()))
+    if is_ros_log(src.path):
+        if time_col is not None or time_col_of or time_unit != "s":
+            raise InputError(f"log {label!r}: --time-col, --time-col-of and --time-unit apply "
+                             f"to CSV logs; a ROS log's time is its header stamps (ns)")
+        header, cols = read_joint_states(src.path, label, topic, list((mapping or {}).values()))
+        signals = _signals(header, mapping, label, n_joints)
+        times = _time_columns(signals, header, label, ROS_TIME_COLUMN, None)
+    else:
+        header = read_header(src.path, label)
+        signals = _signals(header, mapping, label, n_joints)
+        times = _time_columns(signals, header, label, time_col, time_col_of)
+        cols = read_columns(src.path, label, header,
+                            [c for _, c in signals.values()] + list(times.values()))
     series = _series(src, cols, signals, times, factor)
     q_keys = sorted((k for k in series if signals[k][0].kind == "q"),
                     key=lambda k: signals[k][0].index)
