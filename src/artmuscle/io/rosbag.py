@@ -25,6 +25,7 @@ import math
 import re
 from array import array
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,8 @@ def _value(msg: object, field: str, key: int | str) -> float:
     return float(arr[key]) if 0 <= key < len(arr) else math.nan
 
 
-def _open(path: Path, label: str):
+def _open(path: Path, label: str) -> Any:
+    """An unopened ``rosbags`` AnyReader of the log (ROS 1 or ROS 2 default type store)."""
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -122,6 +124,12 @@ def read_joint_states(path: Path, label: str, topic: str | None,
     if len(t) < 2:
         raise InputError(f"log {label!r}: topic {topic} has {len(t)} messages; at least 2 "
                          f"are needed")
+    return [TIME_COLUMN, *slots], _table(t, vals, slots, topic, label)
+
+
+def _table(t: array, vals: dict[str, array], slots: dict[str, tuple[str, int | str]],
+           topic: str, label: str) -> dict[str, Column]:
+    """Columns of the messages read: times in s from the first stamp, NaN where absent."""
     stamps = np.frombuffer(t, dtype=np.int64)
     table = {TIME_COLUMN: Column((stamps - stamps[0]) * 1e-9, [], [])}
     for c, v in vals.items():
@@ -133,4 +141,4 @@ def read_joint_states(path: Path, label: str, topic: str | None,
                              f"{field}[{key}] (a joint name of JointState.name, or a slot "
                              f"index from 0)")
         table[c] = Column(values, missing, [])
-    return [TIME_COLUMN, *slots], table
+    return table
