@@ -122,3 +122,13 @@ def test_oversized_file_is_refused_unread(tmp_path):
     p.write_text("# " + "x" * 1_100_000 + "\n")
     with pytest.raises(ConfigError, match="too large for a robot description"):
         load_robot(p)
+
+
+def test_messages_give_the_allowed_range(tmp_path):
+    path = write_modified(tmp_path, "mass_kg = 2.7", "mass_kg = nan")
+    with pytest.raises(ConfigError, match=r"mass_kg: must be a finite number .*allowed "
+                                          r"\(0, 100\]"):
+        load_robot(path)
+    path = write_modified(tmp_path, "limits_deg = [-28.5, 114.6]", "limits_deg = [-inf, 1.0]")
+    with pytest.raises(ConfigError, match=r"limits_deg\[0\]: .*allowed \[-360, 360\]"):
+        load_robot(path)

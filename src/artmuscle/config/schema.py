@@ -11,7 +11,7 @@ non-zero, and lengths and limits bounded (:data:`MAX_LENGTH_M`, :data:`MAX_LIMIT
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Any, get_args
 
 import jax.numpy as jnp
 import numpy as np
@@ -201,6 +201,56 @@ def _message(e: dict) -> str:
     return msg
 
 
+#: Error types after which the message gives the field's allowed range.
+_RANGE_ERRORS = ("greater_than", "greater_than_equal", "less_than", "less_than_equal",
+                 "finite_number", "float_type", "float_parsing")
+
+
+def _model_in(ann: Any) -> type[BaseModel] | None:
+    """The schema class inside an annotation (``list[JointConfig]``, ``X | None``), if any."""
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    for arg in get_args(ann):
+        found = _model_in(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _bounds_in(ann: Any, metadata: list) -> str | None:
+    """``"(0, 100]"`` from the first Gt/Ge/Lt/Le constraints of a field or its elements."""
+    lo = next((m for m in metadata if hasattr(m, "gt") or hasattr(m, "ge")), None)
+    hi = next((m for m in metadata if hasattr(m, "lt") or hasattr(m, "le")), None)
+    if lo is not None or hi is not None:
+        lo_txt = "(-inf" if lo is None else (f"({lo.gt:g}" if hasattr(lo, "gt")
+                                              else f"[{lo.ge:g}")
+        hi_txt = "inf)" if hi is None else (f"{hi.lt:g})" if hasattr(hi, "lt")
+                                             else f"{hi.le:g}]")
+        return f"{lo_txt}, {hi_txt}"
+    for arg in get_args(ann):
+        found = _bounds_in(arg, list(getattr(arg, "metadata", [])))
+        if found is not None:
+            return found
+    return None
+
+
+def _allowed(parts: list) -> str:
+    """``"; allowed (0, 100]"`` for the field at ``parts`` (a validation location), or ""."""
+    model: type[BaseModel] | None = RobotConfig
+    field = None
+    for p in parts:
+        if isinstance(p, int):
+            continue
+        if model is None or p not in model.model_fields:
+            return ""
+        field = model.model_fields[p]
+        model = _model_in(field.annotation)
+    if field is None:
+        return ""
+    bounds = _bounds_in(field.annotation, list(field.metadata))
+    return "" if bounds is None else f"; allowed {bounds}"
+
+
 def _format_error(err: ValidationError, source: str) -> str:
     """One line naming each bad field; of a union (scalar or list), the member that fits."""
     entries = []
@@ -210,23 +260,24 @@ def _format_error(err: ValidationError, source: str) -> str:
         union_key = tuple(parts[:tagged[0]]) if tagged else None
         parts = [p for p in parts if not _is_union_tag(p)]
         loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in parts)
-        entries.append((loc.replace(".[", "["), e, union_key))
+        allowed = _allowed(parts) if e["type"] in _RANGE_ERRORS else ""
+        entries.append((loc.replace(".[", "["), e, union_key, allowed))
     # of a union (a number or a list), keep the member's real complaints; if every member
     # was refused for its type only, keep the first of those
     type_only = ("float_type", "list_type")
     keep = []
-    for i, (loc, e, key) in enumerate(entries):
+    for i, (loc, e, key, allowed) in enumerate(entries):
         if key is not None and e["type"] in type_only:
-            same = [(j, o) for j, (_, o, k) in enumerate(entries) if k == key]
+            same = [(j, o) for j, (_, o, k, _) in enumerate(entries) if k == key]
             if any(o["type"] not in type_only for _, o in same) or same[0][0] != i:
                 continue
-        keep.append((loc, e))
+        keep.append((loc, e, allowed))
     lines = []
-    for loc, e in keep:
+    for loc, e, allowed in keep:
         got = e.get("input")
         got_txt = "" if e["type"] in ("missing", "extra_forbidden") or isinstance(got, dict) \
             else f" (got {got!r})"
-        line = f"{loc or '<root>'}: {_message(e)}{got_txt}"
+        line = f"{loc or '<root>'}: {_message(e)}{got_txt}{allowed}"
         if line not in lines:
             lines.append(line)
     return f"invalid robot config {source}: " + "; ".join(lines)
