@@ -229,3 +229,30 @@ def test_fast_and_exact_readers_agree(tmp_path):
     np.testing.assert_array_equal(fast, np.stack([c.values for c in slow], axis=1))
     path.write_text(path.read_text() + "\n\n")
     assert _fast(path, idx) is None  # blank lines: the line numbers need the exact pass
+
+
+_CELLS = ["0", "0.01", "0.02", "1", "-1", "1e7", "1e-9", "nan", "inf", "", "x", '"2"', " 3 ",
+          "1e309"]
+
+
+def test_any_garbage_csv_is_a_log_or_one_input_error(tmp_path):
+    """Random small CSVs (ragged rows, blanks, quotes, absurd numbers): never another error."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    rows = st.lists(st.lists(st.sampled_from(_CELLS), min_size=0, max_size=5), max_size=8)
+
+    @settings(max_examples=80, deadline=None,
+              suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(rows=rows, blank=st.booleans())
+    def check(rows, blank):
+        body = "\n".join(",".join(r) for r in rows) + ("\n\n" if blank else "\n")
+        path = tmp_path / "g.csv"
+        path.write_text("t_s,q1_rad,pdes1_bar,pdes2_bar\n" + body)
+        try:
+            log = read_log(str(path), 1)
+        except InputError:
+            return
+        assert np.all(np.isfinite(log.q_rad)) and log.n_samples >= 2
+
+    check()

@@ -142,3 +142,14 @@ def test_identify_on_a_rosbag2_gives_the_csv_parameters(logs):
         docs.append(json.loads(text[text.index("{"):text.rindex("}") + 1]))
     assert docs[0]["parameters"] == docs[1]["parameters"]
     assert docs[1]["decimated"] == {}
+
+
+def test_identify_cli_names_a_missing_topic(logs):
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+
+    r = CliRunner().invoke(app, ["identify", str(logs["ros1"]), "--topic", "/arm/joints",
+                                 "--map", "q2_rad=EF", "--joint", "elbow", "--json"])
+    assert r.exit_code == 2
+    assert "--topic /arm/joints: no such topic" in " ".join(r.output.split())

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from array import array
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,8 +62,10 @@ def _count_data_lines(path: Path) -> int:
 def _fast(path: Path, indices: list[int]) -> np.ndarray | None:
     """``(R, k)`` values of the columns, or None when the file needs the exact slow pass."""
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=indices, ndmin=2,
-                          comments=None, quotechar='"', encoding="utf-8-sig", dtype=float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": counted below
+            data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=indices, ndmin=2,
+                              comments=None, quotechar='"', encoding="utf-8-sig", dtype=float)
     except (ValueError, UnicodeDecodeError):
         return None
     if data.shape[0] != _count_data_lines(path) or not np.all(np.isfinite(data)):
