@@ -103,6 +103,8 @@ def _cases(d: Path) -> list[tuple[str, list[str], str]]:
                          "1", *fit], "--max-samples"),
         ("task_size", ["task", "throw", "--horizon-s", "60", "--dt-s", "1e-6", "--json"],
          "--horizon-s / --dt-s give 60000000 steps"),
+        ("simulate_size", ["simulate", "--pressures-bar", "1,1,1,1", "--duration-s", "600",
+                           "--dt-s", "1e-6", "--json"], "--duration-s / --dt-s give 600000000"),
     ]
     base = _robot_text()
     for name, old, new, needle in ROBOT_CASES:

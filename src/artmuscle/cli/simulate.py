@@ -19,6 +19,10 @@ from artmuscle.cli._common import (
 )
 from artmuscle.errors import InputError, SolverError, check_range
 
+#: Most RK4 steps of one simulation: states and commands of every step are kept (1e6 steps of
+#: the 7-DoF arm: ~0.5 GB).
+MAX_STEPS = 1_000_000
+
 
 def register(app: typer.Typer) -> None:
     app.command("simulate")(simulate)
@@ -53,6 +57,11 @@ def simulate(
         p1 = None if step_to_bar is None else _pressures("--step-to-bar", step_to_bar, m, lo, hi)
         check_range("--duration-s", duration_s, 0.0, 600.0, low_open=True, unit="s")
         check_range("--dt-s", dt_s, 0.0, 0.05, low_open=True, unit="s")
+        n_steps = round(duration_s / dt_s)
+        if n_steps > MAX_STEPS:
+            raise InputError(f"--duration-s / --dt-s give {n_steps} RK4 steps, more than "
+                             f"{MAX_STEPS} (the trajectory is kept in memory); raise --dt-s to "
+                             f"at least {duration_s / MAX_STEPS:.3g} s or shorten --duration-s")
         if (step_at_s is None) != (p1 is None):
             raise InputError("--step-at-s and --step-to-bar go together: give both or neither")
         if step_at_s is not None:
