@@ -214,11 +214,12 @@ def test_slew_rate_limit(arm, tmp_path) -> None:
                                                  slew_rate_bar_s=slew))
     finally:
         fake.close()
-    p = log.pdes_pa / 1e5
+    p = log.pdes_pa / 1e5  # what the words sent encode: rounded to 1 / 13107 bar
+    q_bar = 1.0 / WORD_PER_BAR
     steps = np.abs(np.diff(p, axis=0))
-    assert steps.max() <= slew * 0.01 + 1e-9
-    assert np.isclose(steps.max(), slew * 0.01)  # the limit was active
-    assert np.isclose(p.max(), 4.0)               # and the target still reached
+    assert steps.max() <= slew * 0.01 + q_bar
+    assert np.isclose(steps.max(), slew * 0.01, atol=q_bar)  # the limit was active
+    assert np.isclose(p.max(), 4.0, atol=q_bar)               # and the target still reached
     words = np.array([w[:4] for _, w in fake.commands[:-3]])
     assert np.abs(np.diff(words.astype(int), axis=0)).max() <= slew * 0.01 * WORD_PER_BAR + 1
 

@@ -85,10 +85,27 @@ def adc_volts(frame: bytes) -> tuple[int, np.ndarray]:
     return label, np.array(volts)
 
 
+def keep_sending(client: RawClient, data: bytes, duration_s: float) -> float:
+    """Repeat ``data`` every 20 ms for ``duration_s`` (a live host; silence would vent);
+    returns the time of the last send."""
+    t_end = time.perf_counter() + duration_s
+    t_last = time.perf_counter()
+    while time.perf_counter() < t_end:
+        client.send(data)
+        t_last = time.perf_counter()
+        time.sleep(0.02)
+    return t_last
+
+
 @pytest.fixture(scope="module")
-def module():
-    arm = load_robot("thesis_arm_2dof")
-    m = SimulatedModule(arm, "127.0.0.1", 0).start()
+def arm():
+    return load_robot("thesis_arm_2dof")
+
+
+@pytest.fixture(scope="module")
+def module(arm):
+    # a long host-silence timeout: these clients listen for up to a second without sending
+    m = SimulatedModule(arm, "127.0.0.1", 0, host_timeout_s=2.0).start()
     yield m
     m.stop()
 
@@ -96,13 +113,16 @@ def module():
 @pytest.fixture
 def client(module):
     module.faults = Faults()
+    assert module.release_host()  # one peer at a time: forget the previous test's client
     c = RawClient(module.address)
     yield c
     c.send(words_bytes([0, 0, 0, 0]))
+    module.release_host()
     c.close()
 
 
 def test_silent_until_initialised(module) -> None:
+    module.release_host()
     c = RawClient(module.address)
     try:
         assert c.recv_all(0.15) == []
@@ -138,14 +158,11 @@ def test_no_counter_or_error_frames_unless_asked(client) -> None:
 
 def test_volts_move_the_right_way_with_the_agonist(module, client) -> None:
     client.send(init_bytes(2, 2, 0, 10))
-    client.send(words_bytes([1.5, 1.5, 1.5, 1.5]))
-    time.sleep(1.5)
+    keep_sending(client, words_bytes([1.5, 1.5, 1.5, 1.5]), 1.5)
     _, v_mid = adc_volts(client.latest(b"aaaa"))
-    client.send(words_bytes([1.5, 1.5, 4.0, 0.5]))  # elbow agonist up
-    time.sleep(1.5)
+    keep_sending(client, words_bytes([1.5, 1.5, 4.0, 0.5]), 1.5)  # elbow agonist up
     _, v_up = adc_volts(client.latest(b"aaaa"))
-    client.send(words_bytes([1.5, 1.5, 0.5, 4.0]))  # elbow antagonist up
-    time.sleep(1.5)
+    keep_sending(client, words_bytes([1.5, 1.5, 0.5, 4.0]), 1.5)  # elbow antagonist up
     _, v_down = adc_volts(client.latest(b"aaaa"))
     assert v_up[1] > v_mid[1] + 0.2 > v_down[1] + 0.4
     # volts = 2.5 + angle in rad, against the simulated state
@@ -162,15 +179,13 @@ def test_volts_move_the_right_way_with_the_agonist(module, client) -> None:
 
 def test_counter_reset_holds_then_counts_from_the_enable(module, client) -> None:
     client.send(init_bytes(2, 2, 0, 10))
-    client.send(words_bytes([2.0, 1.0, 3.0, 1.0]))
-    time.sleep(0.8)
+    keep_sending(client, words_bytes([2.0, 1.0, 3.0, 1.0]), 0.8)
     client.send(b"22" + struct.pack("<H", 1))
     frame = client.latest(b"bbbb", 0.15)
     assert struct.unpack("<I2i", frame[4:])[1:] == (0, 0)
     client.send(b"22" + struct.pack("<H", 0))
     q_enable = module.joint_angles_rad()
-    client.send(words_bytes([1.0, 2.0, 1.0, 3.0]))  # swing back
-    time.sleep(0.8)
+    keep_sending(client, words_bytes([1.0, 2.0, 1.0, 3.0]), 0.8)  # swing back
     frame = client.latest(b"bbbb", 0.15)
     counts = np.array(struct.unpack("<I2i", frame[4:])[1:])
     moved = module.joint_angles_rad() - q_enable
@@ -234,11 +249,13 @@ def test_reorder(module, client) -> None:
     assert len(set(labels)) == len(labels)  # ... and none was lost or doubled
 
 
-def test_reinitialisation_moves_the_stream(module) -> None:
+def test_reinitialisation_moves_the_stream_once_the_peer_is_released(module) -> None:
+    module.release_host()
     a, b = RawClient(module.address), RawClient(module.address)
     try:
         a.send(init_bytes(2, 0, 0, 5))
         assert a.recv_n(1)
+        assert module.release_host()  # what a's silence past the timeout does
         b.send(init_bytes(2, 0, 0, 5))
         got_b = b.recv_n(1)
         # the label restarts for the new client (generous: a loaded CI machine is slow)
@@ -247,8 +264,68 @@ def test_reinitialisation_moves_the_stream(module) -> None:
         assert a.recv_all(0.2) == []
     finally:
         b.send(words_bytes([0, 0, 0, 0]))
+        module.release_host()
         a.close()
         b.close()
+
+
+def test_a_second_host_cannot_take_over_or_command(module) -> None:
+    """Issue 20.6: the peer that initialised the module is served; others are ignored."""
+    module.release_host()
+    a, b = RawClient(module.address), RawClient(module.address)
+    try:
+        a.send(init_bytes(2, 0, 0, 5))
+        a.send(words_bytes([1.0, 1.0, 1.0, 1.0]))
+        assert a.recv_n(1)
+        foreign = module.stats.foreign_datagrams
+        b.send(init_bytes(2, 0, 0, 5))        # a take-over attempt ...
+        b.send(words_bytes([4.0, 0.0, 4.0, 0.0]))  # ... and a command
+        a.send(words_bytes([1.0, 1.0, 1.0, 1.0]))
+        assert b.recv_all(0.2) == []           # b is never served
+        assert len(a.recv_all(0.1)) > 5        # a still is
+        assert module.stats.foreign_datagrams == foreign + 2
+        assert np.allclose(module.desired_pressures_pa(), 1e5, atol=10.0)
+    finally:
+        a.send(words_bytes([0, 0, 0, 0]))
+        module.release_host()
+        a.close()
+        b.close()
+
+
+def test_a_command_before_any_initialisation_is_ignored(arm) -> None:
+    with SimulatedModule(arm, "127.0.0.1", 0) as m:
+        c = RawClient(m.address)
+        try:
+            c.send(words_bytes([3.0, 0.0, 3.0, 0.0]))
+            t_end = time.perf_counter() + 3.0
+            while m.stats.datagrams_received == 0 and time.perf_counter() < t_end:
+                time.sleep(0.005)
+            assert m.stats.foreign_datagrams == 1 and m.stats.commands == 0
+            assert np.all(m.desired_pressures_pa() == 0.0)
+        finally:
+            c.close()
+
+
+def test_host_silence_vents_and_frees_the_module(arm) -> None:
+    """Issue 20.1: a host that dies (even by SIGKILL) leaves the muscles vented."""
+    with SimulatedModule(arm, "127.0.0.1", 0) as m:  # default: 5 periods, at least 50 ms
+        assert m.host_timeout_for(10) == pytest.approx(0.05)
+        assert m.host_timeout_for(100) == pytest.approx(0.5)
+        c = RawClient(m.address)
+        try:
+            c.send(init_bytes(2, 0, 0, 10))
+            t_silent = keep_sending(c, words_bytes([3.0, 1.0, 3.0, 1.0]), 0.2)
+            assert m.desired_pressures_pa().max() == pytest.approx(3e5, abs=10.0)
+            while m.stats.host_timeouts == 0 and time.perf_counter() < t_silent + 3.0:
+                time.sleep(0.001)
+            vented_after = time.perf_counter() - t_silent
+            assert m.stats.host_timeouts == 1 and np.all(m.desired_pressures_pa() == 0.0)
+            assert 0.045 <= vented_after < 0.05 + 0.25  # the timeout, plus a loaded machine
+            assert m.peer is None
+            c.recv_all(0.05)  # what was in flight
+            assert c.recv_all(0.15) == []  # streaming stopped
+        finally:
+            c.close()
 
 
 @settings(max_examples=60, deadline=None,
@@ -268,6 +345,7 @@ def test_fuzzed_datagrams_never_stop_the_module(module, data: bytes) -> None:
         assert module._thread is not None and module._thread.is_alive()
     finally:
         c.send(words_bytes([0, 0, 0, 0]))
+        module.release_host()
         c.close()
 
 
@@ -281,11 +359,12 @@ def test_garbage_is_counted_and_the_module_still_serves(module, client) -> None:
     assert module.stats.protocol_errors == before + 5
 
 
-def test_bad_construction_arguments() -> None:
-    arm = load_robot("thesis_arm_2dof")
+def test_bad_construction_arguments(arm) -> None:
     with pytest.raises(InputError, match="--drop-rate"):
         Faults(drop_rate=1.5)
     with pytest.raises(InputError, match="error_status"):
         Faults(error_status=(0x40, 0, 0, 0))
     with pytest.raises(InputError, match="--port"):
         SimulatedModule(arm, "127.0.0.1", 70000)
+    with pytest.raises(InputError, match="--host-timeout-s"):
+        SimulatedModule(arm, "127.0.0.1", 0, host_timeout_s=0.0)

@@ -24,7 +24,7 @@ import numpy as np
 
 from artmuscle.errors import InputError, ProtocolError, check_range
 from artmuscle.hardware import protocol as proto
-from artmuscle.io.codec import word_from_pressure
+from artmuscle.io.codec import pressure_from_word, word_from_pressure
 
 
 def parse_address(text: str, flag: str = "--device") -> tuple[str, int]:
@@ -130,6 +130,8 @@ class ModuleDriver:
         self._pending_counts: dict[int, np.ndarray] = {}
         self._pending_status: dict[int, tuple[int, ...]] = {}
         self._last: Sample | None = None
+        #: the newest ``cccc`` status bytes received (``None`` before the first).
+        self.last_status: tuple[int, ...] | None = None
 
     def fileno(self) -> int:
         return self._sock.fileno()
@@ -189,6 +191,7 @@ class ModuleDriver:
                              self._pending_counts)
             else:
                 self.stats.error_frames += 1
+                self.last_status = tuple(msg.status)
                 self._attach(samples, msg.label, "status", msg.status, self._pending_status)
 
     def _attach(self, samples: list[Sample], label: int, attr: str, value,
@@ -228,6 +231,11 @@ class ModuleDriver:
         words[list(self.map.muscle_word)] = word_from_pressure(pressures_pa)
         return tuple(int(w) for w in words)
 
+    def pressures_of(self, words: tuple[int, ...]) -> np.ndarray:
+        """The muscle pressures ``(2n,)`` Pa that ``words`` encode (what the module applies:
+        after rounding and saturation of the words)."""
+        return pressure_from_word(np.asarray(words)[list(self.map.muscle_word)])
+
     def send_pressures(self, pressures_pa: np.ndarray) -> tuple[int, ...]:
         """Send the muscle pressures ``(2n,)`` Pa as one ``11`` datagram; returns the words."""
         words = self.words_for(pressures_pa)
@@ -256,6 +264,7 @@ class ModuleDriver:
             self._drain()
             self._pending_counts.clear()
             self._pending_status.clear()
+            self.last_status = None
             self.send(self.request)
             t_end = time.perf_counter() + per_try
             while (left := t_end - time.perf_counter()) > 0:

@@ -2,59 +2,72 @@
 
 Every tick ``k`` starts at ``t0 + k P`` (``P`` = the module's period):
 
-1. read every queued frame (duplicates and out-of-order labels are counted and ignored);
-   angles from the volts through the per-joint :class:`~artmuscle.hardware.driver.Calibration`,
-   velocities by differencing over the label time and a first-order low-pass
-   (``dq += a (dq_raw - dq)``, ``a = 1 - exp(-2 pi fc dt)``);
+1. read every queued frame (:class:`~artmuscle.hardware.feedback.FeedbackTracker`:
+   duplicates, out-of-order and implausible labels are counted and ignored, labels compare
+   modulo 2^32 and a rebooted module is followed); angles from the volts through the
+   per-joint :class:`~artmuscle.hardware.driver.Calibration`, velocities by differencing
+   over the label time and a first-order low-pass;
 2. call the controller (jitted once, warmed up before the module is initialised) at
    ``t = k P`` with ``x = [q, dq, P_est, 0]``, ``P_est`` being the last pressures sent
    (the module does not measure pressure);
-3. safety, in this order: clamp to the arm's pressure bounds; slew-rate limit
-   ``|u_k - u_{k-1}| <= rate P``; joint-limit guard (``zero-all``: every word 0, as the lab's
-   host code; ``vent-agonist``: vent the muscle that drives the joint past the violated limit,
-   the agonist above the upper limit and the antagonist below the lower); watchdog: no frame
-   for ``watchdog_periods`` periods -> the safe command (all words 0). Safety commands bypass
-   the slew limit; control resumes through it.
-4. send the ``11`` words and log the tick.
+3. safety, :func:`~artmuscle.hardware.safety.safety_step` (a pure function): clamp, slew
+   limit, joint-limit guard, watchdog, module fault bits (a fault vents at once and ends
+   the run unless its bit is ridden through);
+4. send the ``11`` words and log the tick: the pressure the words encode (after rounding
+   and saturation), streamed to disk (:class:`~artmuscle.hardware.recorder.TickRecorder`).
 
 Deadline accounting: the period statistics are those of the tick start times; a tick whose
 command leaves after ``t0 + (k+1) P`` is a missed deadline, and a tick skipped because the loop
-fell a whole period behind counts as one too. Ctrl-C (KeyboardInterrupt) and any error leave
-the loop through a ``finally`` that sends the safe command. Real-time scheduling
-(``SCHED_FIFO``) and CPU pinning are tried when asked and reported, never required.
+fell a whole period behind counts as one too. Ctrl-C, SIGTERM, SIGHUP, SIGQUIT and any error
+leave the loop through a ``finally`` that sends the safe command and finishes the log.
+Real-time scheduling (``SCHED_FIFO``) and CPU pinning are tried when asked and reported,
+never required. A run that never received a frame after the initialisation reply, or that
+a module fault stopped, reports ``ok: false``.
 
-The log is the shared CSV format (columns ``t_s``, ``q<i>_rad``, ``dq<i>_rad_s``,
-``pdes<j>_bar``, ``label``, ``late``) that :mod:`artmuscle.identify` reads; ``pdes`` is what
-was sent, ``late`` = 1 when no new frame had arrived since the previous tick.
+The log is the shared CSV format (:func:`~artmuscle.io.trajectory.log_columns` with
+``label`` and ``late``) that :mod:`artmuscle.identify` reads; ``pdes`` is what was sent,
+``late`` = 1 when no new frame had arrived since the previous tick.
 """
 
 from __future__ import annotations
 
 import contextlib
 import gc
-import math
 import os
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from artmuscle.control.reference import Reference
 from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
-from artmuscle.hardware.driver import Calibration, ModuleDriver, Sample
-from artmuscle.hardware.signals import sigterm_as_interrupt
+from artmuscle.hardware.driver import Calibration, ModuleDriver
+from artmuscle.hardware.feedback import FeedbackTracker
+from artmuscle.hardware.recorder import LOG_EXTRA_COLUMNS, TickRecorder
+from artmuscle.hardware.safety import (
+    LIMIT_ACTIONS,
+    LimitAction,
+    SafetyLimits,
+    SafetyState,
+    ride_through_mask,
+    safety_step,
+)
+from artmuscle.hardware.signals import fatal_signals_as_interrupt
+from artmuscle.io.codec import WORD_MAX, pressure_from_word
+from artmuscle.io.trajectory import LogStream, is_complete_log, log_columns
 from artmuscle.model.arm import Arm
 from artmuscle.units import PA_PER_BAR
 
-LimitAction = Literal["zero-all", "vent-agonist"]
-LIMIT_ACTIONS = ("zero-all", "vent-agonist")
+#: The largest pressure a command word encodes (65535 = 5 bar), Pa.
+WORD_MAX_PA = float(pressure_from_word(WORD_MAX))
+__all__ = ["LIMIT_ACTIONS", "LimitAction", "LoopConfig", "LoopLog", "LoopReport",
+           "compile_controller", "run_loop", "safety_limits"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +90,9 @@ class LoopConfig:
             in a busy loop instead of sleeping in ``select`` (whose wake-up is late by up to
             a few hundred microseconds on a loaded or virtual machine); 0 = always sleep.
         calibration: volts -> angle per joint (default 2.5 V at 0, 1 rad/V).
+        ride_through: names of the module status bits that do not stop the run
+            (:data:`~artmuscle.hardware.safety.FAULT_BITS`: fault, no-supply, open-loop).
+        log_flush_s: the streamed log is flushed at least this often, s (0..1].
     """
 
     period_ms: int = 1
@@ -93,6 +109,8 @@ class LoopConfig:
     init_timeout_s: float = 2.0
     spin_us: float = 300.0
     calibration: Calibration | None = None
+    ride_through: tuple[str, ...] = ()
+    log_flush_s: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.period_ms, bool) or not isinstance(self.period_ms, int):
@@ -110,14 +128,19 @@ class LoopConfig:
         check_range("velocity_cutoff_hz", self.velocity_cutoff_hz, 0.0, None, low_open=True)
         check_range("init_timeout_s", self.init_timeout_s, 0.0, 600.0, low_open=True)
         check_range("--spin-us", self.spin_us, 0.0, 1e6, unit="us")
+        check_range("log_flush_s", self.log_flush_s, 0.0, 1.0, low_open=True, unit="s")
+        ride_through_mask(self.ride_through)  # names checked here
 
 
 @dataclass
 class LoopReport:
     """What a run of the loop did (the ``artmuscle run --json`` document).
 
-    Periods in ms; ``safety_events`` counts every trip (rising edge) of the watchdog and of
-    the joint-limit guard (per joint), ``safety_events_by_kind`` splits them.
+    Periods in ms; ``safety_events`` counts every trip (rising edge) of the watchdog, of
+    the joint-limit guard (per joint) and of the module-fault guard, ``safety_events_by_kind``
+    splits them. ``ok`` is False (``artmuscle run`` exits 1) when ``stop_reason`` is
+    ``"module_fault"`` or ``"no_feedback"``; ``max_pressure_bar`` and the log hold the
+    pressure the words sent encode.
     """
 
     ticks: int
@@ -143,6 +166,11 @@ class LoopReport:
     cpu: str = "not pinned"
     tracking_rms_error_deg: list[float] | None = None
     log: str | None = None
+    ok: bool = True
+    stop_reason: str = "completed"
+    label_jumps: int = 0
+    module_resyncs: int = 0
+    log_complete: bool | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -167,19 +195,13 @@ class LoopLog:
 
     def write_csv(self, path: str | Path) -> Path:
         """Write the shared log format (one header row, comma-separated, no index)."""
-        path = Path(path)
-        n = self.q_rad.shape[1]
-        m = self.pdes_pa.shape[1]
-        header = (["t_s"] + [f"q{i}_rad" for i in range(1, n + 1)]
-                  + [f"dq{i}_rad_s" for i in range(1, n + 1)]
-                  + [f"pdes{j}_bar" for j in range(1, m + 1)] + ["label", "late"])
         floats = np.column_stack([self.t_s, self.q_rad, self.dq_rad_s,
                                   self.pdes_pa / PA_PER_BAR])
-        with path.open("w", encoding="utf-8", newline="") as f:
-            f.write(",".join(header) + "\n")
+        with LogStream(path, log_columns(self.q_rad.shape[1], extra=LOG_EXTRA_COLUMNS),
+                       max_rows=4096) as stream:
             for row, lab, late in zip(floats, self.label, self.late, strict=True):
-                f.write(",".join(f"{v:.9g}" for v in row) + f",{int(lab)},{int(late)}\n")
-        return path
+                stream.append(row, (lab, late))
+        return Path(path)
 
 
 def _thread_ids() -> list[int]:
@@ -273,9 +295,86 @@ def _warm_up(init, step, arm: Arm) -> None:
         jax.block_until_ready(u)
 
 
+def safety_limits(arm: Arm, cfg: LoopConfig) -> SafetyLimits:
+    """The :class:`SafetyLimits` of a run: the arm's pressure bounds (within what a command
+    word can encode), the joint limits less the margin, the slew per period, the watchdog."""
+    period_s = cfg.period_ms * 1e-3
+    lo, hi = (np.asarray(b, dtype=float) for b in arm.pressure_bounds_pa)
+    lim = np.asarray(arm.joint_limits_rad, dtype=float)
+    return SafetyLimits(
+        p_lo_pa=np.minimum(lo, WORD_MAX_PA), p_hi_pa=np.minimum(hi, WORD_MAX_PA),
+        du_max_pa=cfg.slew_rate_bar_s * PA_PER_BAR * period_s,
+        q_lo_rad=lim[:, 0] + cfg.limit_margin_rad, q_hi_rad=lim[:, 1] - cfg.limit_margin_rad,
+        watchdog_s=cfg.watchdog_periods * period_s, limit_action=cfg.limit_action,
+        ride_through=ride_through_mask(cfg.ride_through))
+
+
+@dataclass
+class _Run:
+    """The mutable state of one run (what the tick function reads and writes)."""
+
+    driver: ModuleDriver
+    cfg: LoopConfig
+    limits: SafetyLimits
+    rec: TickRecorder
+    events: Counter = field(default_factory=Counter)
+    missed: int = 0
+    stop_reason: str = "completed"
+    interrupted: bool = False
+    fb: FeedbackTracker | None = None
+    log_written: str | None = None
+
+
+def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
+    """The fixed-rate ticks (timing, I/O and logging; the decisions are :func:`safety_step`)."""
+    cfg, driver, fb, rec = run.cfg, run.driver, run.fb, run.rec
+    assert fb is not None
+    period_s = cfg.period_ms * 1e-3
+    spin_s = min(cfg.spin_us * 1e-6, period_s)
+    zeros_m = np.zeros(m)
+    p_est = np.zeros(m)
+    state = SafetyState.initial(len(fb.q), m)
+    t0 = time.perf_counter()
+    k = 0
+    fresh_since_tick = True  # the initialisation reply
+    while k < n_ticks:
+        target = t0 + k * period_s
+        while (left := target - time.perf_counter()) > 0:
+            # sleep until spin_s before the tick, then busy-poll (no late wake-up)
+            if left <= spin_s or driver.wait(left - spin_s):
+                fresh_since_tick |= fb.ingest(driver.poll())
+        start = time.perf_counter()
+        behind = int((start - target) // period_s)
+        if behind >= 1:  # a whole period late: skip the ticks we cannot make
+            run.missed += behind
+            k += behind
+            if k >= n_ticks:
+                break
+            target = t0 + k * period_s
+        fresh_since_tick |= fb.ingest(driver.poll())
+        frame_age_s = time.perf_counter() - fb.last_frame_s
+        x = np.concatenate([fb.q, fb.dq, p_est, zeros_m])
+        u, cs = step_fn(np.float64(k * period_s), x, cs)
+        out = safety_step(run.limits, state, np.asarray(u, dtype=float), fb.q, frame_age_s,
+                          driver.last_status)
+        state = out.state
+        run.events.update(out.events)
+        p_est = driver.pressures_of(driver.send_pressures(out.u_pa))
+        if time.perf_counter() > target + period_s:
+            run.missed += 1
+        rec.add(start, k * period_s, fb.q, fb.dq, p_est, fb.last_label,
+                not fresh_since_tick, frame_age_s)
+        fresh_since_tick = False
+        k += 1
+        if out.stop:
+            run.stop_reason = "module_fault"
+            return
+
+
 def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
              config: LoopConfig | None = None, *, log_path: str | Path | None = None,
-             reference: Reference | None = None) -> tuple[LoopReport, LoopLog]:
+             reference: Reference | None = None,
+             keep_log: bool = True) -> tuple[LoopReport, LoopLog]:
     """Run the fixed-rate loop on an (uninitialised) driver; see the module docstring.
 
     Args:
@@ -283,8 +382,11 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
         arm: the arm (pressure bounds, joint limits, sizes).
         controller: any :class:`~artmuscle.controller.Controller` of this arm.
         config: loop settings.
-        log_path: where to write the CSV log (also written when interrupted).
+        log_path: stream the CSV log here (flushed at least every ``log_flush_s``; marked
+            complete by its sidecar when the run ends, however it ends).
         reference: if given, the RMS tracking error per joint is reported.
+        keep_log: keep every tick in memory for the returned :class:`LoopLog` (off: the
+            log is empty and memory stays bounded whatever the duration).
 
     Returns:
         ``(report, log)``.
@@ -298,167 +400,67 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
         raise InputError(f"driver period {driver.request.period_ms} ms differs from "
                          f"--period-ms {cfg.period_ms}")
     n, m = arm.n_joints, arm.n_muscles
-    period_s = cfg.period_ms * 1e-3
-    n_ticks = max(1, round(cfg.duration_s / period_s))
-    cal = cfg.calibration or Calibration.default(n)
-    adc = np.asarray(driver.map.joint_adc)
-    lo, hi = (np.asarray(b, dtype=float) for b in arm.pressure_bounds_pa)
-    lim = np.asarray(arm.joint_limits_rad, dtype=float)
-    lim_lo, lim_hi = lim[:, 0] + cfg.limit_margin_rad, lim[:, 1] - cfg.limit_margin_rad
-    du_max = cfg.slew_rate_bar_s * PA_PER_BAR * period_s
-    watchdog_s = cfg.watchdog_periods * period_s
-
-    log = LoopLog(t_s=np.zeros(n_ticks), q_rad=np.zeros((n_ticks, n)),
-                  dq_rad_s=np.zeros((n_ticks, n)), pdes_pa=np.zeros((n_ticks, m)),
-                  label=np.zeros(n_ticks, dtype=np.int64), late=np.zeros(n_ticks, np.int8),
-                  frame_age_s=np.zeros(n_ticks))
-    tick_starts = np.zeros(n_ticks)
-    events: Counter[str] = Counter()
-    counts = Counter()
+    n_ticks = max(1, round(cfg.duration_s / (cfg.period_ms * 1e-3)))
+    run = _Run(driver, cfg, safety_limits(arm, cfg), TickRecorder(
+        n, m, log_path=log_path, keep=keep_log, reference=reference, flush_s=cfg.log_flush_s))
     restore: dict = {}
     rt_text, cpu_text = "off", "not pinned"
-    k_done = 0
-    missed = 0
-    max_p = 0.0
-    interrupted = False
     gc_was_enabled = gc.isenabled()
     gc.collect()
-    sigterm = sigterm_as_interrupt()
-    sigterm.__enter__()
-    try:
-        init_fn, step_fn = compile_controller(controller, arm)
-        first = driver.initialise(cfg.init_timeout_s)  # raises: refuse to start
-        q = cal.angles_rad(first.volts[adc])
-        dq = np.zeros(n)
-        last_label = first.label
-        last_frame_s = first.host_time_s
-        alpha_per_s = 2.0 * math.pi * cfg.velocity_cutoff_hz
-        p_est = np.zeros(m)
-        u_prev = np.zeros(m)
-        zeros_m = np.zeros(m)
-        cs = init_fn(np.concatenate([q, dq, p_est, zeros_m]))
-        watchdog_on = False
-        limit_on = np.zeros(n, dtype=bool)
-        gc.disable()
-        # after compiling: a real-time compile would only starve the rest of the machine
-        restore, rt_text, cpu_text = apply_realtime(cfg.realtime, cfg.realtime_priority,
-                                                    cfg.cpu)
+    with fatal_signals_as_interrupt():
+        try:
+            init_fn, step_fn = compile_controller(controller, arm)
+            first = driver.initialise(cfg.init_timeout_s)  # raises: refuse to start
+            run.fb = FeedbackTracker(first, cfg.calibration or Calibration.default(n),
+                                     np.asarray(driver.map.joint_adc), cfg.period_ms,
+                                     cfg.velocity_cutoff_hz)
+            cs = init_fn(np.concatenate([run.fb.q, run.fb.dq, np.zeros(2 * m)]))
+            gc.disable()
+            # after compiling: a real-time compile would only starve the rest of the machine
+            restore, rt_text, cpu_text = apply_realtime(cfg.realtime, cfg.realtime_priority,
+                                                        cfg.cpu)
+            _tick_loop(run, step_fn, cs, n_ticks, m)
+        except KeyboardInterrupt:
+            run.interrupted = True
+            run.stop_reason = "interrupted"
+        except Exception:
+            run.stop_reason = "error"
+            raise
+        finally:
+            driver.send_safe(cfg.safe_repeats)
+            if gc_was_enabled:
+                gc.enable()
+            restore_scheduling(restore)
+            _finish(run)
+    return _report(run, rt_text, cpu_text), LoopLog(**run.rec.arrays())
 
-        def ingest(samples: list[Sample]) -> bool:
-            nonlocal q, dq, last_label, last_frame_s
-            fresh = False
-            for s in samples:
-                if s.label == last_label:
-                    counts["duplicate"] += 1
-                    continue
-                if s.label < last_label:
-                    counts["out_of_order"] += 1
-                    continue
-                gap = s.label - last_label
-                counts["dropped"] += max(0, gap // cfg.period_ms - 1)
-                q_new = cal.angles_rad(s.volts[adc])
-                dt = gap * 1e-3
-                a = 1.0 - math.exp(-alpha_per_s * dt)
-                dq = dq + a * ((q_new - q) / dt - dq)
-                q = q_new
-                last_label = s.label
-                last_frame_s = s.host_time_s
-                counts["frames"] += 1
-                fresh = True
-                faulty = s.status is not None and any(s.status)
-                counts["fault_frames"] += int(faulty)
-            return fresh
 
-        spin_s = min(cfg.spin_us * 1e-6, period_s)
-        t0 = time.perf_counter()
-        k = 0
-        fresh_since_tick = True  # the initialisation reply
-        while k < n_ticks:
-            target = t0 + k * period_s
-            while (left := target - time.perf_counter()) > 0:
-                # sleep until spin_s before the tick, then busy-poll (no late wake-up)
-                if left <= spin_s or driver.wait(left - spin_s):
-                    fresh_since_tick |= ingest(driver.poll())
-            start = time.perf_counter()
-            behind = int((start - target) // period_s)
-            if behind >= 1:  # a whole period late: skip the ticks we cannot make
-                missed += behind
-                k += behind
-                if k >= n_ticks:
-                    break
-                target = t0 + k * period_s
-            fresh_since_tick |= ingest(driver.poll())
-            frame_age_s = time.perf_counter() - last_frame_s
-            x = np.concatenate([q, dq, p_est, zeros_m])
-            u, cs = step_fn(np.float64(k * period_s), x, cs)
-            u = np.asarray(u, dtype=float)
-            if not np.all(np.isfinite(u)):
-                events["nonfinite_command"] += 1
-                u = zeros_m.copy()
-            u = np.clip(u, lo, hi)
-            u = u_prev + np.clip(u - u_prev, -du_max, du_max)
-            over, under = q > lim_hi, q < lim_lo
-            outside = over | under
-            events["joint_limit"] += int(np.sum(outside & ~limit_on))
-            limit_on = outside
-            wd = frame_age_s > watchdog_s
-            events["watchdog"] += int(wd and not watchdog_on)
-            watchdog_on = wd
-            if wd or (outside.any() and cfg.limit_action == "zero-all"):
-                u = zeros_m.copy()
-            elif outside.any():
-                u = u.copy()
-                u[0::2][over] = 0.0
-                u[1::2][under] = 0.0
-            driver.send_pressures(u)
-            u_prev = p_est = u
-            if time.perf_counter() > target + period_s:
-                missed += 1
-            tick_starts[k_done] = start
-            log.t_s[k_done] = k * period_s
-            log.q_rad[k_done] = q
-            log.dq_rad_s[k_done] = dq
-            log.pdes_pa[k_done] = u
-            log.label[k_done] = last_label
-            log.late[k_done] = 0 if fresh_since_tick else 1
-            log.frame_age_s[k_done] = frame_age_s
-            max_p = max(max_p, float(u.max()))
-            fresh_since_tick = False
-            k_done += 1
-            k += 1
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        driver.send_safe(cfg.safe_repeats)
-        sigterm.__exit__(None, None, None)
-        if gc_was_enabled:
-            gc.enable()
-        restore_scheduling(restore)
+def _finish(run: _Run) -> None:
+    """Judge the run (no feedback ever: a failure) and close its log with a summary."""
+    frames = run.fb.counts["frames"] if run.fb is not None else 0
+    if (run.fb is not None and frames == 0
+            and run.rec.ticks > run.cfg.watchdog_periods + 1 and not run.interrupted):
+        run.stop_reason = "no_feedback"
+    run.log_written = run.rec.close({"ticks": run.rec.ticks, "stop_reason": run.stop_reason,
+                                     "frames_received": frames})
 
-    log = LoopLog(log.t_s[:k_done], log.q_rad[:k_done], log.dq_rad_s[:k_done],
-                  log.pdes_pa[:k_done], log.label[:k_done], log.late[:k_done],
-                  log.frame_age_s[:k_done])
-    periods_ms = np.diff(tick_starts[:k_done]) * 1e3
-    pct = (np.percentile(periods_ms, [50, 99]) if periods_ms.size
-           else np.array([math.nan, math.nan]))
-    rms = None
-    if reference is not None and k_done:
-        q_ref = np.asarray(jax.vmap(reference)(jnp.asarray(log.t_s)))
-        rms = np.degrees(np.sqrt(np.mean((q_ref - log.q_rad) ** 2, axis=0))).tolist()
-    written = None
-    if log_path is not None:
-        written = str(log.write_csv(log_path))
-    by_kind = {k: int(v) for k, v in events.items() if v}
-    report = LoopReport(
-        ticks=k_done, missed_deadlines=missed,
-        period_p50_ms=float(pct[0]), period_p99_ms=float(pct[1]),
-        period_max_ms=float(periods_ms.max()) if periods_ms.size else math.nan,
-        late_frames=int(log.late.sum()), safety_events=int(sum(by_kind.values())),
-        max_pressure_bar=max_p / PA_PER_BAR, safety_events_by_kind=by_kind,
-        frames_received=counts["frames"], duplicate_frames=counts["duplicate"],
-        out_of_order_frames=counts["out_of_order"], dropped_frames=counts["dropped"],
-        protocol_errors=driver.stats.protocol_errors, socket_errors=driver.stats.socket_errors,
-        module_fault_frames=counts["fault_frames"], interrupted=interrupted,
-        period_ms=cfg.period_ms, duration_s=k_done * period_s, realtime=rt_text,
-        cpu=cpu_text, tracking_rms_error_deg=rms, log=written)
-    return report, log
+
+def _report(run: _Run, rt_text: str, cpu_text: str) -> LoopReport:
+    rec, counts = run.rec, (run.fb.counts if run.fb is not None else Counter())
+    by_kind = {k: int(v) for k, v in run.events.items() if v}
+    path = run.log_written
+    return LoopReport(
+        ticks=rec.ticks, missed_deadlines=run.missed,
+        period_p50_ms=rec.periods.percentile_ms(50), period_p99_ms=rec.periods.percentile_ms(99),
+        period_max_ms=rec.periods.max_s * 1e3, late_frames=rec.late,
+        safety_events=int(sum(by_kind.values())), max_pressure_bar=rec.max_pressure_pa / PA_PER_BAR,
+        safety_events_by_kind=by_kind, frames_received=counts["frames"],
+        duplicate_frames=counts["duplicate"], out_of_order_frames=counts["out_of_order"],
+        dropped_frames=counts["dropped"], protocol_errors=run.driver.stats.protocol_errors,
+        socket_errors=run.driver.stats.socket_errors, module_fault_frames=counts["fault_frames"],
+        interrupted=run.interrupted, period_ms=run.cfg.period_ms,
+        duration_s=rec.ticks * run.cfg.period_ms * 1e-3, realtime=rt_text, cpu=cpu_text,
+        tracking_rms_error_deg=rec.tracking_rms_deg(), log=path,
+        ok=run.stop_reason not in ("module_fault", "no_feedback"), stop_reason=run.stop_reason,
+        label_jumps=counts["label_jumps"], module_resyncs=counts["resyncs"],
+        log_complete=None if path is None else is_complete_log(path))

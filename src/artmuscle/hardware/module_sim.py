@@ -15,6 +15,14 @@ Sensors [choice, configurable]: potentiometer ``V = volts_at_zero + volts_per_ra
 with ``q_ref`` the angle at the last counter enable (0 initially); ``22`` with 1 resets and
 holds the counters at 0, ``22`` with 0 re-enables them.
 
+Host silence [the simulated module's watchdog]: with no datagram from the host it serves for
+``host_timeout_s`` (default :data:`HOST_TIMEOUT_PERIODS` periods, at least
+:data:`HOST_TIMEOUT_MIN_S`), the module vents every muscle (``Pdes = 0``), stops streaming and
+forgets the host, as a real module's watchdog must (a host killed by SIGKILL can send
+nothing). One peer at a time: the address that initialised the module is served until it is
+silent past that timeout; datagrams from any other address are ignored and counted
+(``stats.foreign_datagrams``), and so is a command from an address that never initialised.
+
 Fault injection (:class:`Faults`): each outgoing datagram can be dropped, delayed, duplicated
 or held back past the next period's frames (reorder), and the ``cccc`` status bytes can carry
 error bits. Malformed incoming datagrams are counted and ignored, never fatal.
@@ -36,9 +44,14 @@ import numpy as np
 
 from artmuscle.errors import InputError, ProtocolError, check_range
 from artmuscle.hardware import protocol as proto
-from artmuscle.hardware.signals import sigterm_as_interrupt
+from artmuscle.hardware.signals import fatal_signals_as_interrupt
 from artmuscle.io.codec import pressure_from_word
 from artmuscle.model.arm import Arm
+
+#: Default host-silence timeout, in periods of the host's request ...
+HOST_TIMEOUT_PERIODS = 5.0
+#: ... and never shorter than this, s (the host loop may stall for tens of ms on a VM).
+HOST_TIMEOUT_MIN_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -101,6 +114,8 @@ class ModuleStats:
     datagrams_sent: int = 0
     datagrams_dropped: int = 0
     last_error: str = ""
+    foreign_datagrams: int = 0
+    host_timeouts: int = 0
     last_words: tuple[int, ...] = field(default_factory=lambda: (0,) * proto.N_WORDS)
 
 
@@ -133,6 +148,9 @@ class SimulatedModule:
         x0: initial arm state ``(nx,)`` (default: at rest, ``q = 0``, no pressure).
         max_catch_up_s: at most this much simulated time is integrated per wake-up (if the
             process was suspended longer, the arm skips ahead in time), s.
+        host_timeout_s: vent and forget the host after this long without a datagram from
+            it, s (default: :data:`HOST_TIMEOUT_PERIODS` periods of the host's request, at
+            least :data:`HOST_TIMEOUT_MIN_S`).
 
     Use :meth:`start` / :meth:`stop` (a background thread) or :meth:`serve_forever`.
     """
@@ -141,8 +159,12 @@ class SimulatedModule:
                  channel_map: proto.ChannelMap | None = None, sensors: Sensors | None = None,
                  faults: Faults | None = None, byte_order: proto.ByteOrder = "little",
                  internal_dt_s: float = 1e-3, x0: np.ndarray | None = None,
-                 max_catch_up_s: float = 0.5) -> None:
+                 max_catch_up_s: float = 0.5, host_timeout_s: float | None = None) -> None:
         check_range("--port", port, 0, 65535)
+        if host_timeout_s is not None:
+            check_range("--host-timeout-s", host_timeout_s, 0.0, 3600.0, low_open=True,
+                        unit="s")
+        self.host_timeout_s = host_timeout_s
         check_range("internal_dt_s", internal_dt_s, 0.0, 0.01, low_open=True, unit="s")
         proto.encode(proto.CounterReset(0), byte_order)  # validates byte_order
         self.arm = arm
@@ -175,11 +197,13 @@ class SimulatedModule:
             raise InputError(f"--host/--port {host}:{port}: cannot bind ({e.strerror})") from None
         self._sock.setblocking(False)
         self._stop = threading.Event()
+        self._release = threading.Event()
         self._thread: threading.Thread | None = None
         # streaming state
         self._dest: tuple[str, int] | None = None
         self._init: proto.InitRequest | None = None
         self._t_init = 0.0
+        self._t_heard = 0.0
         self._frame_k = 0
         self._queue: list[tuple[float, int, bytes]] = []
         self._seq = 0
@@ -257,6 +281,8 @@ class SimulatedModule:
                 wake = min(wake, self._next_frame_time())
             if self._queue:
                 wake = min(wake, self._queue[0][0])
+            if self._release.is_set():
+                wake = now
             if t_end is not None:
                 wake = min(wake, t_end)
             timeout = max(0.0, wake - time.perf_counter())
@@ -267,6 +293,7 @@ class SimulatedModule:
             if readable:
                 self._receive_all()
             now = time.perf_counter()
+            self._check_host_silence(now)
             if self._init is not None and now >= self._next_frame_time():
                 self._emit_frames(now)
             self._flush_queue(time.perf_counter())
@@ -290,7 +317,60 @@ class SimulatedModule:
                 self.stats.protocol_errors += 1
                 self.stats.last_error = str(e)
                 continue
+            if not self._accepts(msg, addr):
+                self.stats.foreign_datagrams += 1
+                continue
+            self._t_heard = time.perf_counter()
             self._handle(msg, addr)
+
+    # ------------------------------------------------------------------ the served host
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        """The address being served (the one that initialised the module), or None."""
+        return self._dest
+
+    def _accepts(self, msg: proto.HostMessage, addr: tuple[str, int]) -> bool:
+        """Only the served peer is obeyed; with none, only an initialisation."""
+        if self._dest is None:
+            return isinstance(msg, proto.InitRequest)
+        return tuple(addr[:2]) == tuple(self._dest[:2])
+
+    def host_timeout_for(self, period_ms: int) -> float:
+        """The host-silence timeout for a host that asked for ``period_ms``, s."""
+        if self.host_timeout_s is not None:
+            return self.host_timeout_s
+        return max(HOST_TIMEOUT_PERIODS * period_ms * 1e-3, HOST_TIMEOUT_MIN_S)
+
+    def release_host(self, timeout_s: float = 1.0) -> bool:
+        """Vent and forget the served host now, as its silence would (from any thread);
+        True once done (within ``timeout_s`` when the module serves in its thread)."""
+        self._release.set()
+        t_end = time.perf_counter() + timeout_s
+        while self._release.is_set() and self._thread is not None and \
+                self._thread.is_alive() and time.perf_counter() < t_end:
+            time.sleep(0.001)
+        return not self._release.is_set()
+
+    def _check_host_silence(self, now: float) -> None:
+        """Vent, stop streaming and forget the host once it is silent past the timeout."""
+        if self._release.is_set():
+            self._release.clear()
+            if self._init is not None:
+                self._forget_host(now)
+            return
+        if self._init is not None and now - self._t_heard > self.host_timeout_for(
+                self._init.period_ms):
+            self._forget_host(now)
+
+    def _forget_host(self, now: float) -> None:
+        self._catch_up(now)
+        with self._lock:
+            self._pdes = jnp.zeros(self.arm.n_muscles)
+        self.stats.last_words = (0,) * proto.N_WORDS
+        self.stats.host_timeouts += 1
+        self._init = None
+        self._dest = None
+        self._queue.clear()
 
     def _handle(self, msg: proto.HostMessage, addr: tuple[str, int]) -> None:
         if isinstance(msg, proto.InitRequest):
@@ -402,6 +482,6 @@ def serve(arm: Arm, host: str = "127.0.0.1", port: int = 5005, *,
     module = SimulatedModule(arm, host, port, **kwargs)
     if on_ready is not None:
         on_ready(module.address)
-    with sigterm_as_interrupt():
+    with fatal_signals_as_interrupt():
         module.serve_forever(duration_s)
     return module.stats

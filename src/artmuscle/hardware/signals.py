@@ -1,4 +1,11 @@
-"""Signals that must end a hardware run the way Ctrl-C does (the loop's ``finally`` vents)."""
+"""Signals that must end a hardware run the way Ctrl-C does (the loop's ``finally`` vents).
+
+SIGINT, SIGTERM, SIGHUP (a closed terminal, a dropped SSH session) and SIGQUIT (Ctrl-\\)
+raise :class:`KeyboardInterrupt` once inside :func:`fatal_signals_as_interrupt`; further
+signals while the run is cleaning up (venting, finishing the log) are ignored, so a second
+Ctrl-C cannot cut the log. SIGKILL cannot be caught: the module's host-silence timeout
+(``hardware/module_sim.py``, docs/hardware.md) covers it.
+"""
 
 from __future__ import annotations
 
@@ -7,19 +14,33 @@ import signal
 import threading
 from collections.abc import Iterator
 
+#: The signals turned into KeyboardInterrupt (those present on this platform).
+FATAL_SIGNALS = tuple(getattr(signal, name) for name in
+                      ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT") if hasattr(signal, name))
+
 
 @contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt like Ctrl-C (main thread only)."""
+def fatal_signals_as_interrupt() -> Iterator[None]:
+    """Within the block, the :data:`FATAL_SIGNALS` raise KeyboardInterrupt, the first one
+    only (main thread only; elsewhere the block runs unchanged)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    raised = False
 
     def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+        nonlocal raised
+        if not raised:
+            raised = True
+            raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = {s: signal.signal(s, handler) for s in FATAL_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+#: The former name (SIGTERM only); now every fatal signal.
+sigterm_as_interrupt = fatal_signals_as_interrupt

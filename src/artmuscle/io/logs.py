@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from artmuscle.errors import InputError
+from artmuscle.io.trajectory import log_columns
 from artmuscle.units import PA_PER_BAR
 
 _SIGNAL_RE = re.compile(r"^(q|dq|pdes|p)(\d+)_(rad_s|deg_s|rad|deg|bar|kpa|pa)$")
@@ -332,23 +333,20 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
 def write_native_log(path: Path | str, t_s: np.ndarray, q_rad: np.ndarray,
                      pdes_pa: np.ndarray, dq_rad_s: np.ndarray | None = None,
                      p_pa: np.ndarray | None = None) -> None:
-    """Write a log in the project's own CSV format (``t_s, q<i>_rad, dq<i>_rad_s, pdes<j>_bar,
-    p<j>_bar``); shapes ``(N,)``, ``(N, n)``, ``(N, 2n)``, SI inputs."""
+    """Write a log in the project's own CSV format (the header of
+    :func:`~artmuscle.io.trajectory.log_columns`: ``t_s, q<i>_rad, dq<i>_rad_s, p<j>_bar,
+    pdes<j>_bar``); shapes ``(N,)``, ``(N, n)``, ``(N, 2n)``, SI inputs."""
     q_rad = np.asarray(q_rad)
     n = q_rad.shape[1]
-    cols = {"t_s": np.asarray(t_s)}
-    for i in range(n):
-        cols[f"q{i + 1}_rad"] = q_rad[:, i]
+    blocks = [np.asarray(t_s)[:, None], q_rad]
     if dq_rad_s is not None:
-        for i in range(n):
-            cols[f"dq{i + 1}_rad_s"] = np.asarray(dq_rad_s)[:, i]
-    for j in range(2 * n):
-        cols[f"pdes{j + 1}_bar"] = np.asarray(pdes_pa)[:, j] / PA_PER_BAR
+        blocks.append(np.asarray(dq_rad_s))
     if p_pa is not None:
-        for j in range(2 * n):
-            cols[f"p{j + 1}_bar"] = np.asarray(p_pa)[:, j] / PA_PER_BAR
+        blocks.append(np.asarray(p_pa) / PA_PER_BAR)
+    blocks.append(np.asarray(pdes_pa) / PA_PER_BAR)
+    header = log_columns(n, dq=dq_rad_s is not None, p=p_pa is not None)
     with Path(path).open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(list(cols))
-        for row in zip(*cols.values(), strict=True):
+        w.writerow(header)
+        for row in np.column_stack(blocks):
             w.writerow([repr(float(v)) for v in row])
