@@ -73,6 +73,34 @@ def test_run_replay(module, tmp_path) -> None:
     assert doc["safety_events"] == 0, doc["safety_events_by_kind"]
 
 
+def test_run_with_a_module_fault_exits_1_unless_ridden_through(module, tmp_path) -> None:
+    """Issue 20.2: the cccc fault bit vents, is a safety event and fails the run."""
+    module.set_error_status((0x01, 0, 0, 0))
+    try:
+        log = tmp_path / "run.csv"
+        r = runner.invoke(app, ["run", "--device", device_of(module), "--period-ms", "10",
+                                "--duration-s", "1.0", "--log", str(log), "--json"])
+        assert r.exit_code == 1, r.output
+        doc = json.loads(r.stdout)  # still exactly one JSON document
+        assert doc["ok"] is False and doc["stop_reason"] == "module_fault"
+        assert doc["safety_events_by_kind"] == {"module_fault": 1} and doc["ticks"] < 20
+        assert doc["log_complete"] is True
+        r = runner.invoke(app, ["run", "--device", device_of(module), "--period-ms", "10",
+                                "--duration-s", "0.3", "--ride-through", "fault", "--json"])
+        assert r.exit_code == 0, r.output
+        doc = json.loads(r.stdout)
+        assert doc["ok"] and doc["module_fault_frames"] > 0 and doc["safety_events"] == 0
+    finally:
+        module.set_error_status((0, 0, 0, 0))
+
+
+def test_only_loopback_hosts_pass_without_a_warning() -> None:
+    from artmuscle.cli.device import _is_loopback
+
+    assert _is_loopback("127.0.0.1") and _is_loopback("localhost")
+    assert not _is_loopback("0.0.0.0")
+
+
 @pytest.mark.parametrize("args, flag", [
     (["--device", "127.0.0.1"], "--device"),
     (["--device", "127.0.0.1:99999"], "--device"),
@@ -84,6 +112,7 @@ def test_run_replay(module, tmp_path) -> None:
     (["--device", "127.0.0.1:5005", "--controller", "replay:pyproject.toml"], "t_s"),
     (["--device", "127.0.0.1:5005", "--log", "/no/such/dir/log.csv"], "--log"),
     (["--device", "127.0.0.1:5005", "--spin-us", "-1"], "--spin-us"),
+    (["--device", "127.0.0.1:5005", "--ride-through", "smoke"], "--ride-through"),
 ])
 def test_run_bad_input_exits_2(args: list[str], flag: str) -> None:
     r = runner.invoke(app, ["run", *args, "--json"])
@@ -136,6 +165,7 @@ def test_device_serve_answers_an_initialisation() -> None:
     (["--drop-rate", "1.5"], "--drop-rate"), (["--delay-ms", "-1"], "--delay-ms"),
     (["--port", "70000"], "--port"), (["--error-bits", "1,2"], "--error-bits"),
     (["--byte-order", "middle"], "--byte-order"),
+    (["--host-timeout-s", "0"], "--host-timeout-s"),
 ])
 def test_device_serve_bad_input_exits_2(args: list[str], flag: str) -> None:
     r = runner.invoke(app, ["device", "serve", *args, "--duration-s", "0.1"])

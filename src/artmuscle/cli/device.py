@@ -34,6 +34,10 @@ def serve(
     cpu: int = typer.Option(None, "--cpu", help="Pin the module to this CPU (if allowed)."),
     duration_s: float = typer.Option(None, "--duration-s",
                                      help="Stop after this long, s (default: until Ctrl-C)."),
+    host_timeout_s: float = typer.Option(None, "--host-timeout-s",
+                                         help="Vent and forget the host after this long "
+                                              "without a datagram from it, s (default: 5 "
+                                              "periods, at least 0.05 s)."),
     json_out: bool = JsonOption,
 ) -> None:
     """Serve the arm model as the lab's I/O module until interrupted (Ctrl-C)."""
@@ -44,6 +48,13 @@ def serve(
         from artmuscle.hardware.module_sim import Faults, serve
 
         check_range("--port", port, 0, 65535)
+        if host_timeout_s is not None:
+            check_range("--host-timeout-s", host_timeout_s, 0.0, 3600.0, low_open=True,
+                        unit="s")
+        if not _is_loopback(host):
+            err_console.print(f"[bold yellow]warning:[/] --host {host} is not a loopback "
+                              f"address: any machine that reaches it can initialise the "
+                              f"simulated module and command its pressures", highlight=False)
         if byte_order not in ("little", "big"):
             raise InputError(f"--byte-order must be little or big; got {byte_order!r}")
         if duration_s is not None:
@@ -68,7 +79,7 @@ def serve(
         _, rt_text, cpu_text = apply_realtime(realtime, 10, cpu)
 
         stats = serve(arm, host, port, duration_s=duration_s, on_ready=ready, faults=faults,
-                      byte_order=byte_order)  # type: ignore[arg-type]
+                      byte_order=byte_order, host_timeout_s=host_timeout_s)  # type: ignore[arg-type]
         err_console.print(f"stopped: {stats.inits} initialisations, {stats.frames_sent} "
                           f"frames, {stats.commands} commands, {stats.protocol_errors} "
                           f"malformed datagrams", highlight=False)
@@ -80,6 +91,19 @@ def serve(
                        "datagrams_dropped": stats.datagrams_dropped,
                        "commands": stats.commands,
                        "datagrams_received": stats.datagrams_received,
-                       "protocol_errors": stats.protocol_errors})
+                       "protocol_errors": stats.protocol_errors,
+                       "foreign_datagrams": stats.foreign_datagrams,
+                       "host_timeouts": stats.host_timeouts})
 
     run_command(job)
+
+
+def _is_loopback(host: str) -> bool:
+    """True for 127.0.0.0/8 and ``localhost`` (what only this machine can reach)."""
+    import ipaddress
+    import socket
+
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False

@@ -156,7 +156,8 @@ def register(app: typer.Typer) -> None:
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify import report
             from artmuscle.identify.params import free_parameters
-            from artmuscle.io.logs import parse_assignments, read_log
+            from artmuscle.io.logs import parse_assignments, parse_log_argument, read_log
+            from artmuscle.io.trajectory import is_complete_log
 
             if time_col is not None and time_col_of:
                 raise InputError("give either --time-col (one shared time column) or "
@@ -180,6 +181,10 @@ def register(app: typer.Typer) -> None:
             tmap = parse_assignments("--time-col-of", time_col_of)
 
             def read(arg: str):
+                if not is_complete_log(parse_log_argument(arg).path):
+                    err_console.print(f"[bold yellow]warning:[/] log {arg}: cut (its summary "
+                                      f"does not mark it complete); fitting the rows it has",
+                                      highlight=False)
                 return read_log(arg, arm.n_joints, mapping=cmap, time_col=time_col,
                                 time_col_of=tmap)
 

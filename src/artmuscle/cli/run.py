@@ -36,11 +36,19 @@ def run(
     byte_order: str = typer.Option("little", "--byte-order", help="little or big."),
     init_timeout_s: float = typer.Option(2.0, "--init-timeout-s",
                                          help="Wait this long for the module's reply, s."),
+    ride_through: list[str] = typer.Option(None, "--ride-through",
+                                           help="A module status bit that does not stop the "
+                                                "run: fault, no-supply or open-loop "
+                                                "(repeatable). Default: any bit vents and "
+                                                "ends the run with exit 1."),
     json_out: bool = JsonOption,
 ) -> None:
     """Initialise the module, run the controller at its period, always end on the safe command.
 
-    Ctrl-C stops the loop early (the safe command is sent and the report still printed).
+    Ctrl-C, SIGTERM, SIGHUP and SIGQUIT stop the loop early (the safe command is sent, the log
+    finished and the report still printed, exit 0). A module fault bit (unless ridden through)
+    or a run without a single frame after the initialisation reply exits 1 after the report.
+    The log is streamed to disk and marked complete by ``LOG.summary.json`` beside it.
     """
 
     def job() -> None:
@@ -55,7 +63,7 @@ def run(
         cfg = LoopConfig(period_ms=period_ms, duration_s=duration_s,
                          slew_rate_bar_s=slew_bar_s, limit_action=limit_action,  # type: ignore[arg-type]
                          realtime=realtime, cpu=cpu, init_timeout_s=init_timeout_s,
-                         spin_us=spin_us)
+                         spin_us=spin_us, ride_through=tuple(ride_through or ()))
         if log is not None and not log.parent.exists():
             raise InputError(f"--log {log}: directory {log.parent} does not exist")
         arm = load_robot(robot)
@@ -66,7 +74,7 @@ def run(
                           error_words=1, period_ms=period_ms, byte_order=byte_order,  # type: ignore[arg-type]
                           n_muscles=arm.n_muscles) as drv:
             report, _ = run_loop(drv, arm, lc.controller, cfg, log_path=log,
-                                 reference=lc.reference)
+                                 reference=lc.reference, keep_log=False)
         doc = {"robot": arm.name, "device": device, "controller": lc.name,
                **report.to_dict()}
         if json_out:
@@ -81,9 +89,16 @@ def run(
             table.add_column("value", justify="right")
             for key in ("ticks", "missed_deadlines", "period_p50_ms", "period_p99_ms",
                         "period_max_ms", "late_frames", "safety_events", "max_pressure_bar",
-                        "tracking_rms_error_deg", "interrupted", "realtime", "cpu", "log"):
+                        "tracking_rms_error_deg", "interrupted", "stop_reason", "realtime",
+                        "cpu", "log"):
                 v = doc[key]
                 table.add_row(key, f"{v:.4g}" if isinstance(v, float) else str(v))
             out_console.print(table)
+        if not report.ok:
+            why = ("the module reported a fault bit (vented; --ride-through BIT to go on)"
+                   if report.stop_reason == "module_fault" else
+                   "no frame from the module after its initialisation reply (vented)")
+            err_console.print(f"[bold red]failed:[/] {why}", highlight=False)
+            raise typer.Exit(1)
 
     run_command(job)
