@@ -35,7 +35,8 @@ class PeriodHistogram:
     """Tick-to-tick periods in bounded memory (1 us resolution up to 0.2 s)."""
 
     def __init__(self) -> None:
-        self.counts = np.zeros(PERIOD_BINS, dtype=np.int64)
+        # np.full touches every page now: the run's memory does not grow as bins fill
+        self.counts = np.full(PERIOD_BINS, 0, dtype=np.int64)
         self.max_s = math.nan
         self._last: float | None = None
 
