@@ -181,3 +181,54 @@ def test_the_log_holds_the_pressure_the_words_encode(arm, tmp_path) -> None:
     text = (tmp_path / "run.csv").read_text().splitlines()
     assert max(float(r.split(",")[5]) for r in text[1:]) == pytest.approx(5.0)
     assert '"complete": true' in sidecar_path(tmp_path / "run.csv").read_text()
+
+
+def test_identify_warns_on_a_cut_run_log(tmp_path) -> None:
+    """Issue 20.3: a log whose run was killed reads as cut, and identify says so."""
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+    from artmuscle.io.trajectory import LogStream, log_columns
+
+    path = tmp_path / "cut.csv"
+    stream = LogStream(path, log_columns(2, extra=("label", "late")))
+    stream.append(np.zeros(9), (0, 0))
+    stream.flush()  # on disk, but never closed: what a SIGKILL leaves
+    assert not is_complete_log(path)
+    r = CliRunner().invoke(app, ["identify", str(path), "--joint", "elbow", "--json"])
+    warning = [line for line in r.output.splitlines() if line.startswith("warning: log ")]
+    assert len(warning) == 1 and "cut (its summary does not mark it complete)" in warning[0]
+    assert r.exit_code == 2  # one row is too few to fit: the reader's own error follows
+
+
+def test_a_million_second_run_allocates_no_per_tick_arrays(arm, hold, tmp_path) -> None:
+    """Issue 20.3: ``run --duration-s 1e6`` used to allocate ~1e9-row arrays up front."""
+    import _thread
+    import signal
+    import tracemalloc
+
+    fake = ScriptedFake(lambda k: [aaaa(k * PERIOD_MS)])
+
+    def interrupt_after_50_commands() -> None:
+        t_end = time.perf_counter() + 60.0
+        while len(fake.commands) < 50 and time.perf_counter() < t_end:
+            time.sleep(0.01)
+        _thread.interrupt_main()
+
+    timer = threading.Thread(target=interrupt_after_50_commands, daemon=True)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    tracemalloc.start()
+    try:
+        timer.start()
+        report, log = drive(fake, arm, hold, 1e6, log_path=tmp_path / "run.csv",
+                            keep_log=False)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+        timer.join(60.0)
+        signal.signal(signal.SIGINT, previous)
+        fake.close()
+    assert report.interrupted and report.ticks > 20 and len(log.t_s) == 0
+    assert peak < 20e6, peak  # bytes: a histogram and a bounded buffer, whatever the duration
+    assert is_complete_log(tmp_path / "run.csv")
+    assert len((tmp_path / "run.csv").read_text().splitlines()) == report.ticks + 1

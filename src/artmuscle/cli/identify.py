@@ -184,7 +184,7 @@ def register(app: typer.Typer) -> None:
                 if not is_complete_log(parse_log_argument(arg).path):
                     err_console.print(f"[bold yellow]warning:[/] log {arg}: cut (its summary "
                                       f"does not mark it complete); fitting the rows it has",
-                                      highlight=False)
+                                      highlight=False, soft_wrap=True)
                 return read_log(arg, arm.n_joints, mapping=cmap, time_col=time_col,
                                 time_col_of=tmap)
 

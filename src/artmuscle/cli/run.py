@@ -80,20 +80,7 @@ def run(
         if json_out:
             emit_json(doc)
         else:
-            from rich.table import Table
-
-            from artmuscle.cli._common import out_console
-
-            table = Table(title=f"artmuscle run: {lc.name} on {device}")
-            table.add_column("quantity")
-            table.add_column("value", justify="right")
-            for key in ("ticks", "missed_deadlines", "period_p50_ms", "period_p99_ms",
-                        "period_max_ms", "late_frames", "safety_events", "max_pressure_bar",
-                        "tracking_rms_error_deg", "interrupted", "stop_reason", "realtime",
-                        "cpu", "log"):
-                v = doc[key]
-                table.add_row(key, f"{v:.4g}" if isinstance(v, float) else str(v))
-            out_console.print(table)
+            _print_table(doc, f"artmuscle run: {lc.name} on {device}")
         if not report.ok:
             why = ("the module reported a fault bit (vented; --ride-through BIT to go on)"
                    if report.stop_reason == "module_fault" else
@@ -102,3 +89,21 @@ def run(
             raise typer.Exit(1)
 
     run_command(job)
+
+
+def _print_table(doc: dict, title: str) -> None:
+    """The human-readable report of a run."""
+    from rich.table import Table
+
+    from artmuscle.cli._common import out_console
+
+    table = Table(title=title)
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for key in ("ticks", "missed_deadlines", "period_p50_ms", "period_p99_ms",
+                "period_max_ms", "late_frames", "safety_events", "max_pressure_bar",
+                "tracking_rms_error_deg", "interrupted", "stop_reason", "realtime", "cpu",
+                "log"):
+        v = doc[key]
+        table.add_row(key, f"{v:.4g}" if isinstance(v, float) else str(v))
+    out_console.print(table)
