@@ -96,8 +96,8 @@ class TickRecorder:
         self.max_pressure_pa = max(self.max_pressure_pa, float(np.max(sent_pa)))
         self.periods.add(start_s)
         if self.stream is not None:
-            self.stream.append(np.concatenate([[t_s], q_rad, dq_rad_s, sent_pa / PA_PER_BAR]),
-                               (label, int(late)))
+            self.stream.append([t_s, *q_rad.tolist(), *dq_rad_s.tolist(),
+                                *(sent_pa / PA_PER_BAR).tolist()], (label, int(late)))
         if self.keep:
             self._rows.append((t_s, q_rad.copy(), dq_rad_s.copy(), sent_pa.copy(), label,
                                int(late), frame_age_s))

@@ -110,7 +110,10 @@ class SafetyOutput:
 
 
 def _fault(status: tuple[int, ...] | None, ride_through: int) -> bool:
-    return status is not None and any(int(s) & ~ride_through & 0xFF for s in status)
+    if status is None:
+        return False
+    keep = ~ride_through & 0xFF
+    return any(int(s) & keep for s in status)
 
 
 def safety_step(limits: SafetyLimits, state: SafetyState, u_request_pa: np.ndarray,
@@ -130,17 +133,21 @@ def safety_step(limits: SafetyLimits, state: SafetyState, u_request_pa: np.ndarr
         :class:`SafetyOutput`; its ``u_pa`` always lies within ``[p_lo, p_hi]`` (or is zero).
     """
     events: dict[str, int] = {}
+    lo, hi, prev, du = limits.p_lo_pa, limits.p_hi_pa, state.u_prev_pa, limits.du_max_pa
     u = np.asarray(u_request_pa, dtype=float)
-    if not np.all(np.isfinite(u)):
+    if not np.isfinite(u).all():
         events["nonfinite_command"] = 1
         u = np.zeros(limits.n_muscles)
-    u = np.clip(u, limits.p_lo_pa, limits.p_hi_pa)
-    u = state.u_prev_pa + np.clip(u - state.u_prev_pa, -limits.du_max_pa, limits.du_max_pa)
-    u = np.clip(u, limits.p_lo_pa, limits.p_hi_pa)  # u_prev may lie outside after a change
+    u = np.minimum(np.maximum(u, lo), hi)
+    u = prev + np.minimum(np.maximum(u - prev, -du), du)
+    if lo.any():  # from a vent (0) below a positive lower bound: back inside at once
+        u = np.maximum(u, lo)
     q = np.asarray(q_rad, dtype=float)
-    over, under = q > limits.q_hi_rad, q < limits.q_lo_rad
-    outside = over | under | ~np.isfinite(q)
-    if n_new := int(np.sum(outside & ~state.limit_on)):
+    over = ~(q <= limits.q_hi_rad)  # NaN counts as outside both ways
+    under = ~(q >= limits.q_lo_rad)
+    outside = over | under
+    any_out = bool(outside.any())
+    if any_out and (n_new := int(np.count_nonzero(outside & ~state.limit_on))):
         events["joint_limit"] = n_new
     wd = not frame_age_s <= limits.watchdog_s  # NaN age counts as starved
     if wd and not state.watchdog_on:
@@ -148,11 +155,11 @@ def safety_step(limits: SafetyLimits, state: SafetyState, u_request_pa: np.ndarr
     fault = _fault(status, limits.ride_through)
     if fault and not state.fault_on:
         events["module_fault"] = 1
-    if wd or fault or (outside.any() and limits.limit_action == "zero-all"):
+    if wd or fault or (any_out and limits.limit_action == "zero-all"):
         u = np.zeros(limits.n_muscles)
-    elif outside.any():
+    elif any_out:
         u = u.copy()
-        u[0::2][over | ~np.isfinite(q)] = 0.0
-        u[1::2][under | ~np.isfinite(q)] = 0.0
+        u[0::2][over] = 0.0
+        u[1::2][under] = 0.0
     new = SafetyState(u_prev_pa=u, limit_on=outside, watchdog_on=wd, fault_on=fault)
     return SafetyOutput(u_pa=u, state=new, events=events, stop=fault)

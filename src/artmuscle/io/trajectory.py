@@ -112,6 +112,7 @@ class LogStream:
         self.max_rows = max(1, int(max_rows))
         self.rows = 0
         self._buf: list[str] = []
+        self._formats: dict[tuple[int, int], str] = {}
         self._last_flush = time.monotonic()
         self._sidecar = sidecar_path(self.path)
         _write_json(self._sidecar, {"complete": False, "log": self.path.name,
@@ -123,10 +124,12 @@ class LogStream:
 
     def append(self, floats: Sequence[float] | np.ndarray, ints: Sequence[int] = ()) -> None:
         """Add one row: ``floats`` then ``ints`` (together one value per column)."""
-        text = ",".join(f"{v:.9g}" for v in floats)
-        if len(ints):
-            text += "," + ",".join(str(int(i)) for i in ints)
-        self._buf.append(text + "\n")
+        key = (len(floats), len(ints))
+        fmt = self._formats.get(key)
+        if fmt is None:
+            fmt = self._formats[key] = ",".join(["%.9g"] * key[0] + ["%d"] * key[1]) + "\n"
+        values = floats.tolist() if isinstance(floats, np.ndarray) else list(floats)
+        self._buf.append(fmt % (*values, *(int(i) for i in ints)))
         self.rows += 1
         if len(self._buf) >= self.max_rows or time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
