@@ -21,6 +21,7 @@ import pytest
 
 from artmuscle.config import load_robot
 from artmuscle.hardware.module_sim import SimulatedModule
+from artmuscle.hardware.signals import FATAL_SIGNALS, fatal_signals_as_interrupt
 from artmuscle.io.trajectory import is_complete_log
 
 pytestmark = pytest.mark.socket
@@ -62,6 +63,19 @@ def vent_latency_s(module, t_signal: float, timeout_s: float = 5.0) -> float:
         assert time.perf_counter() < t_signal + timeout_s, "never vented"
         time.sleep(0.0002)
     return time.perf_counter() - t_signal
+
+
+@pytest.mark.parametrize("sig", FATAL_SIGNALS)
+def test_each_fatal_signal_raises_once_then_is_ignored(sig) -> None:
+    before = signal.getsignal(sig)
+    with fatal_signals_as_interrupt() as guard:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), sig)
+            time.sleep(1.0)  # the handler runs at the next bytecode
+        os.kill(os.getpid(), sig)  # a second Ctrl-C while the run cleans up: ignored
+        time.sleep(0.01)
+        assert guard.raised
+    assert signal.getsignal(sig) == before  # the previous handler is back
 
 
 @pytest.mark.slow(minutes=2)

@@ -407,7 +407,7 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
     rt_text, cpu_text = "off", "not pinned"
     gc_was_enabled = gc.isenabled()
     gc.collect()
-    with fatal_signals_as_interrupt():
+    with fatal_signals_as_interrupt() as signals:
         try:
             init_fn, step_fn = compile_controller(controller, arm)
             first = driver.initialise(cfg.init_timeout_s)  # raises: refuse to start
@@ -427,6 +427,7 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
             run.stop_reason = "error"
             raise
         finally:
+            signals.hold()  # a signal now must not cut the vent or the log
             driver.send_safe(cfg.safe_repeats)
             if gc_was_enabled:
                 gc.enable()

@@ -19,24 +19,35 @@ FATAL_SIGNALS = tuple(getattr(signal, name) for name in
                       ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT") if hasattr(signal, name))
 
 
+class SignalGuard:
+    """What :func:`fatal_signals_as_interrupt` yields: :meth:`hold` makes further signals
+    no-ops (call it first thing in the ``finally`` that vents and finishes the log)."""
+
+    def __init__(self) -> None:
+        self.raised = False
+
+    def hold(self) -> None:
+        """From now on a fatal signal is ignored (the run is ending anyway)."""
+        self.raised = True
+
+
 @contextlib.contextmanager
-def fatal_signals_as_interrupt() -> Iterator[None]:
+def fatal_signals_as_interrupt() -> Iterator[SignalGuard]:
     """Within the block, the :data:`FATAL_SIGNALS` raise KeyboardInterrupt, the first one
     only (main thread only; elsewhere the block runs unchanged)."""
+    guard = SignalGuard()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield guard
         return
-    raised = False
 
     def handler(signum: int, frame: object) -> None:
-        nonlocal raised
-        if not raised:
-            raised = True
+        if not guard.raised:
+            guard.raised = True
             raise KeyboardInterrupt
 
     previous = {s: signal.signal(s, handler) for s in FATAL_SIGNALS}
     try:
-        yield
+        yield guard
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
