@@ -78,7 +78,7 @@ def test_each_fatal_signal_raises_once_then_is_ignored(sig) -> None:
     assert signal.getsignal(sig) == before  # the previous handler is back
 
 
-@pytest.mark.slow(minutes=2)
+@pytest.mark.slow(minutes=0.5)  # each: a subprocess that imports JAX and compiles
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP,
                                  signal.SIGQUIT])
 def test_a_fatal_signal_vents_and_finishes_the_log(module, tmp_path, sig) -> None:
@@ -105,7 +105,7 @@ def test_a_fatal_signal_vents_and_finishes_the_log(module, tmp_path, sig) -> Non
     assert len(rows) == doc["ticks"] >= 150
 
 
-@pytest.mark.slow(minutes=1)
+@pytest.mark.slow(minutes=0.5)
 def test_sigkill_the_module_vents_by_itself_and_the_log_holds_the_last_flush(module,
                                                                              tmp_path):
     log = tmp_path / "run.csv"
