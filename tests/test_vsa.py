@@ -300,7 +300,7 @@ def test_antagonistic_dynamics_conserve_energy():
 
 
 def test_mckibben_entry_matches_joint_and_linearised_scale():
-    from artmuscle import joint
+    from artmuscle.model import joint
 
     elbow = select(ENTRIES, ["mckibben_elbow"])[0].actuator
     s = 6e5

@@ -52,9 +52,9 @@ def step(
     """Step response under the saturated PI (thesis Table 2.2, Fig. 2.9)."""
 
     def go() -> None:
-        from artmuscle import eap
         from artmuscle.control import eap_pi
         from artmuscle.errors import InputError, check_range
+        from artmuscle.model import eap
 
         _check_gains(kp, ki)
         check_range("--duration-s", duration_s, 0.1, 3600.0, unit="s")
@@ -101,9 +101,9 @@ def sine(
     """Sine tracking under the saturated PI (thesis Fig. 2.10)."""
 
     def go() -> None:
-        from artmuscle import eap
         from artmuscle.control import eap_pi
         from artmuscle.errors import check_range
+        from artmuscle.model import eap
 
         _check_gains(kp, ki)
         check_range("--period-s", period_s, 0.0, 3600.0, low_open=True, unit="s")
@@ -145,9 +145,9 @@ def tune(
     """Linear PI tuning (2.5)-(2.6) on the mean first-order model of Table 2.1."""
 
     def go() -> None:
-        from artmuscle import eap
         from artmuscle.control import eap_pi
         from artmuscle.errors import check_range
+        from artmuscle.model import eap
 
         check_range("--response-time-s", response_time_s, 0.0, None, low_open=True, unit="s")
         check_range("--damping", damping, 0.0, None, low_open=True)
@@ -210,8 +210,8 @@ def _plot_tune(params, k_mean: float, t_mean: float, gains, path: Path) -> Path:
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
-    from artmuscle import eap
     from artmuscle.control import eap_pi
+    from artmuscle.model import eap
 
     lin = eap.linear_eap(k_mean, t_mean, voltage_limit_v=1e3, time_base="equivalent")
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(6, 5))

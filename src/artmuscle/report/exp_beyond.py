@@ -25,9 +25,10 @@ def mpc_mismatch(quick: bool) -> ExperimentOutput:
     import jax
     import jax.numpy as jnp
 
-    from artmuscle import mismatch, tasks
+    from artmuscle import tasks
     from artmuscle.config import load_robot
     from artmuscle.control.mpc import make_controller
+    from artmuscle.robustness import mismatch
     from artmuscle.tasks.run import solve_task
 
     b = budget(quick)

@@ -187,8 +187,8 @@ def _eap_steps(params, targets_m, kp, ki, n_steps: int, dt_s):
 def eap_pi(quick: bool) -> ExperimentOutput:
     """Thesis chapter 2: open-loop model (2.2) with Table 2.1, linear PI tuning (2.5)-(2.6),
     Table 2.2 steps with (kP, kI) = (1, 2), sines with (2, 5), ramp error (2.13)."""
-    from artmuscle import eap
     from artmuscle.control import eap_pi as epi
+    from artmuscle.model import eap
 
     params = eap.load_eap()
     dt = 0.01

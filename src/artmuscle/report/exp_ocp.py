@@ -251,8 +251,8 @@ def throw(quick: bool) -> ExperimentOutput:
     barrier on the thesis joint limits [-28.5, 114.6] deg; animated arm of the limited throw."""
     import jax
 
-    from artmuscle import chain as chain_mod
     from artmuscle import tasks
+    from artmuscle.model import chain as chain_mod
     from artmuscle.report.animation import animate_arm, ballistic_path
     from artmuscle.report.demo import count_swings
     from artmuscle.tasks.run import solve_task
