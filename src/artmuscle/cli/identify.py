@@ -204,7 +204,8 @@ def register(app: typer.Typer) -> None:
             plots = []
             if out_dir is not None:
                 data = report.fitted_config(cfg, res)
-                robot_path = str(report.write_robot_toml(data, out_dir / "robot.toml"))
+                robot_path = str(report.write_robot_toml(data, out_dir / "robot.toml",
+                                                            base=robot))
                 moving_names = tuple(names[i] for i in moving)
                 plots.append(str(report.overlay_plot(res.files, out_dir / "fit_overlay.png",
                                                      "fitted logs", moving_names)))

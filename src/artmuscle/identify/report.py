@@ -137,58 +137,106 @@ def _drop_none(obj: Any) -> Any:
     return obj
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else
-                                                 ("inf" if v > 0 else "-inf"))
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+def _plain(v: Any) -> Any:
+    """Tuples as lists, so that a model dump compares equal to the dict built from it."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def _is_table(v: Any) -> bool:
-    return isinstance(v, dict)
+        return [_plain(x) for x in v]
+    return v
 
 
 def _is_table_array(v: Any) -> bool:
     return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
 
 
-def _emit(table: dict, prefix: str, lines: list[str]) -> None:
-    for k, v in table.items():
-        if not _is_table(v) and not _is_table_array(v):
-            lines.append(f"{k} = {_toml_value(v)}")
-    for k, v in table.items():
-        path = f"{prefix}.{k}" if prefix else k
-        if _is_table(v):
-            lines.append("")
-            lines.append(f"[{path}]")
-            _emit(v, path, lines)
-        elif _is_table_array(v):
-            for item in v:
-                lines.append("")
-                lines.append(f"[[{path}]]")
-                _emit(item, path, lines)
+def _toml_item(v: Any) -> Any:
+    """A tomlkit item of ``v``; a list of strings (the notes) is written one per line."""
+    import tomlkit
+
+    if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+        arr = tomlkit.array()
+        arr.extend(v)
+        return arr.multiline(True)
+    return _plain(v)
 
 
-def to_toml(data: dict, header: str = "") -> str:
-    """Serialise a nested dict of scalars, lists, tables and arrays of tables as TOML."""
-    lines = [f"# {h}" for h in header.splitlines()] if header else []
-    _emit(data, "", lines)
-    return "\n".join(lines).lstrip("\n") + "\n"
+def _update_table(table: Any, new: dict, old: dict) -> None:
+    """Change the tomlkit ``table`` (which describes ``old``) so that it describes ``new``.
+
+    Only keys whose value changed are touched, so the comments, order and layout of the rest
+    survive (a replaced value keeps its end-of-line comment); keys that ``new`` drops are
+    removed; defaults the file never wrote stay unwritten.
+    """
+    for k in old:
+        if k not in new and k in table:
+            del table[k]
+    for k, v in new.items():
+        o = old.get(k)
+        if v == o:
+            continue
+        if k in table and isinstance(v, dict) and isinstance(o, dict):
+            _update_table(table[k], v, o)
+        elif (k in table and _is_table_array(v) and _is_table_array(o)
+              and len(v) == len(o) == len(table[k])):
+            for sub, nv, ov in zip(table[k], v, o, strict=True):
+                _update_table(sub, nv, ov)
+        else:
+            table[k] = _toml_item(v)
 
 
-def write_robot_toml(data: dict, path: Path | str) -> Path:
-    """Write a robot description dict as TOML; returns the path."""
+def to_toml(data: dict, header: str = "", base_text: str | None = None) -> str:
+    """Serialise a robot description dict as TOML (with ``tomlkit``).
+
+    Args:
+        data: nested dict of scalars, lists, tables and arrays of tables (a robot description).
+        header: comment lines put at the top of the file.
+        base_text: the TOML text of the base robot that ``data`` was derived from; when given,
+            that document is edited in place (only the changed values), so its comments and
+            layout survive. Without it a fresh document is written.
+    """
+    import tomlkit
+
+    data = _plain(data)
+    if base_text is None:
+        doc = tomlkit.document()
+        for k, v in data.items():
+            doc[k] = _toml_item(v)
+    else:
+        import tomllib
+
+        doc = tomlkit.parse(base_text)
+        old = _plain(_drop_none(parse_robot(tomllib.loads(base_text), "<base robot>")
+                                .model_dump(mode="python")))
+        _update_table(doc, data, old)
+    text = tomlkit.dumps(doc)
+    lines = [f"# {h}" for h in header.splitlines()]
+    return "\n".join([*lines, text.lstrip("\n")]) if lines else text
+
+
+def base_robot_text(name_or_path: str | Path) -> str:
+    """The TOML text of an embedded robot name or a robot TOML file (for :func:`to_toml`)."""
+    from importlib import resources
+
+    from artmuscle.config import embedded_robots
+
+    if str(name_or_path) in embedded_robots():
+        res = resources.files("artmuscle.config").joinpath(f"{name_or_path}.toml")
+        return res.read_text(encoding="utf-8")
+    return Path(name_or_path).read_text(encoding="utf-8")
+
+
+def write_robot_toml(data: dict, path: Path | str, base: str | Path | None = None) -> Path:
+    """Write a robot description dict as TOML; returns the path.
+
+    ``base`` (an embedded robot name or a TOML path) is the robot ``data`` was fitted from:
+    its file is rewritten with the fitted values, keeping its comments.
+    """
     path = Path(path)
+    base_text = None if base is None else base_robot_text(base)
     path.write_text(to_toml(data, header="Fitted by artmuscle identify; units as in the "
-                                         "embedded robots."), encoding="utf-8")
+                                         "embedded robots.", base_text=base_text),
+                    encoding="utf-8")
     return path
 
 
