@@ -2,13 +2,73 @@
 
 Numerical code is JAX. Call :func:`artmuscle.setup` once (the CLI does) to turn on
 double precision and the persistent compilation cache; nothing is changed at import.
+
+The main objects are reachable from here and imported on first use (PEP 562), so
+``import artmuscle`` stays cheap (it imports neither JAX nor any model code)::
+
+    import artmuscle
+    artmuscle.setup()
+    arm = artmuscle.load_robot("thesis_arm_2dof")
+    outcome = artmuscle.solve_task(artmuscle.tasks.max_ee_speed(arm, "independent"))
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "setup"]
+#: Public name -> (module, attribute; ``None``: the module itself).
+_LAZY: dict[str, tuple[str, str | None]] = {
+    "load_robot": ("artmuscle.config", "load_robot"),
+    "robot_config": ("artmuscle.config", "robot_config"),
+    "embedded_robots": ("artmuscle.config", "embedded_robots"),
+    "Arm": ("artmuscle.model.arm", "Arm"),
+    "static_equilibrium": ("artmuscle.model.arm", "static_equilibrium"),
+    "inverse_statics": ("artmuscle.model.arm", "inverse_statics"),
+    "tasks": ("artmuscle.tasks", None),
+    "solve_task": ("artmuscle.tasks.run", "solve_task"),
+    "simulate": ("artmuscle.simulate", None),
+    "rollout": ("artmuscle.simulate", "rollout"),
+    "step_response": ("artmuscle.simulate", "step_response"),
+    "identify": ("artmuscle.identify", None),
+    "read_log": ("artmuscle.io.logs", "read_log"),
+    "chain_to_mjcf": ("artmuscle.io.mjcf", "chain_to_mjcf"),
+}
+
+__all__ = [  # noqa: RUF022 (the version and setup first, then the lazy names sorted)
+    "__version__", "setup",
+    "Arm", "chain_to_mjcf", "embedded_robots", "identify", "inverse_statics", "load_robot",
+    "read_log", "robot_config", "rollout", "simulate", "solve_task", "static_equilibrium",
+    "step_response", "tasks",
+]
+
+if TYPE_CHECKING:  # what a type checker sees; at run time __getattr__ imports on demand
+    from artmuscle import identify, simulate, tasks
+    from artmuscle.config import embedded_robots, load_robot, robot_config
+    from artmuscle.io.logs import read_log
+    from artmuscle.io.mjcf import chain_to_mjcf
+    from artmuscle.model.arm import Arm, inverse_statics, static_equilibrium
+    from artmuscle.simulate import rollout, step_response
+    from artmuscle.tasks.run import solve_task
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public object of :data:`_LAZY` on first access (PEP 562)."""
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'artmuscle' has no attribute {name!r}") from None
+    mod = importlib.import_module(module)
+    value = mod if attr is None else getattr(mod, attr)
+    if attr is not None:  # a submodule binds itself on import; a function is cached here
+        globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
 
 
 def setup(x64: bool = True, compilation_cache: bool = True) -> None:
