@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from artmuscle.config import load_robot
-from artmuscle.io.mjcf import chain_to_mjcf
+from artmuscle.io.mjcf import build_spec
 from artmuscle.model import chain as ch
 from artmuscle.model.arm import rk4
 
@@ -49,16 +49,20 @@ def test_two_link_matches_closed_form(load):
 
 @pytest.mark.parametrize("load", [0.0, 0.7])
 def test_seven_dof_matches_mujoco(load):
+    """The exported arm (io/mjcf, links, pulleys and muscle tendons included) has exactly the
+    chain's rigid-body dynamics in MuJoCo: mass matrix, bias forces, forward dynamics, hand."""
     mujoco = pytest.importorskip("mujoco")
-    chain = load_robot("thesis_arm_7dof").with_load(load).chain
-    model = mujoco.MjModel.from_xml_string(chain_to_mjcf(chain))
+    arm = load_robot("thesis_arm_7dof").with_load(load)
+    chain = arm.chain
+    model = build_spec(arm).compile()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(1)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
     for _ in range(5):
-        q, dq = rng.uniform(-1.2, 1.2, 7), rng.uniform(-2, 2, 7)
+        q, dq, tau = rng.uniform(-1.2, 1.2, 7), rng.uniform(-2, 2, 7), rng.uniform(-5, 5, 7)
         data.qpos[:] = q
         data.qvel[:] = dq
+        data.qfrc_applied[:] = tau
         mujoco.mj_forward(model, data)
         m_mj = np.zeros((7, 7))
         if hasattr(data, "qM"):  # MuJoCo < 3.3 takes the sparse matrix itself
@@ -68,6 +72,9 @@ def test_seven_dof_matches_mujoco(load):
         np.testing.assert_allclose(ch.mass_matrix(chain, jnp.array(q)), m_mj, atol=1e-9)
         np.testing.assert_allclose(ch.bias_forces(chain, jnp.array(q), jnp.array(dq)),
                                    data.qfrc_bias, atol=1e-9)
+        np.testing.assert_allclose(
+            ch.forward_dynamics(chain, jnp.array(q), jnp.array(dq), jnp.array(tau)),
+            data.qacc, atol=1e-9 * (1 + np.abs(data.qacc).max()))
         np.testing.assert_allclose(ch.ee_position(chain, jnp.array(q)), data.site_xpos[site],
                                    atol=1e-9)
         jacp = np.zeros((3, 7))
