@@ -7,6 +7,9 @@ import shutil
 import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# MuJoCo picks its OpenGL backend when first imported: offscreen EGL for the 3-D view tests
+# (tests/test_render3d.py), whichever test file imports mujoco first
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import jax
 import pytest
