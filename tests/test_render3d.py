@@ -112,3 +112,15 @@ def test_without_gl_the_command_fails_with_the_package_to_install(tmp_path):
     assert res.returncode == 1, res.stderr
     assert "libosmesa6" in res.stderr and "libegl1" in res.stderr
     assert not (tmp_path / "a.gif").exists()
+
+
+def test_render_mp4(tmp_path):
+    av = pytest.importorskip("av")
+    _gl_or_skip()
+    arm = load_robot("thesis_arm_2dof")
+    out = tmp_path / "arm.mp4"
+    res = CliRunner().invoke(app, ["render", str(_trajectory(tmp_path, arm)), "--out", str(out),
+                                   "--fps", "10", "--width", "160", "--height", "120"])
+    assert res.exit_code == 0, res.output
+    with av.open(str(out)) as container:
+        assert sum(1 for _ in container.decode(video=0)) == 11
