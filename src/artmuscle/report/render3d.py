@@ -99,13 +99,15 @@ def scene_model(arm: Arm) -> Any:
                             pos=[0.0, 0.0, floor_z], size=[3 * reach, 3 * reach, 0.05],
                             rgba=[0.82, 0.84, 0.86, 1.0], contype=0, conaffinity=0)
     spec.worldbody.add_light(name="sun", pos=[0.5 * reach, -reach, 2 * reach],
-                             dir=[-0.25, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7])
+                             dir=[-0.25, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7],
+                             castshadow=False)  # shadows cost most on software GL
     spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.93, 0.95, 0.98],
                      rgb2=[0.55, 0.62, 0.72], width=64, height=64)
     model = spec.compile()
     model.vis.headlight.ambient[:] = 0.35
     model.vis.headlight.diffuse[:] = 0.5
+    model.vis.quality.offsamples = 2  # anti-aliasing samples (MuJoCo's default 4)
     return model
 
 
