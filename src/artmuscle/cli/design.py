@@ -162,64 +162,15 @@ def optimize(
 
     def job() -> None:
         from artmuscle.design import optimize_design
-        from artmuscle.design.params import current_value, resolve
-        from artmuscle.design.spec import TaskSpec
 
         names = [s for s in free.replace(" ", "").split(",") if s]
         if not names:
             raise InputError("--free needs at least one design parameter name")
         check_range("--iterations", iterations, 0, 1000)
         given = _parse_bounds(bounds, names)
-        fixed: dict[str, float] = {}
-        checks = {"max_limit_violation_deg": 2.0, "max_resim_error_pct": 5.0}
-        if from_results is not None:
-            spec, rows = _from_results(from_results)
-            if spec.task.name != task_name:
-                raise InputError(f"--task {task_name!r} differs from the sweep's task "
-                                 f"{spec.task.name!r} in {from_results}")
-            from artmuscle.design.runner import best_row
-
-            best = best_row(rows, spec.metric_name, spec.maximize)
-            if best is None:
-                raise InputError(f"--from {from_results}: no successful point to start from")
-            cfg = spec.robot_config()
-            task_spec = spec.task
-            ranges = {p.name: (p.low, p.high) for p in spec.parameters}
-            checks = {"max_limit_violation_deg": spec.max_limit_violation_deg,
-                      "max_resim_error_pct": spec.max_resim_error_pct}
-            fixed = {p.name: float(best[p.name]) for p in spec.parameters
-                     if p.name not in names}
-            start = {n: float(best[n]) if n in best else current_value(cfg, resolve(cfg, n))
-                     for n in names}
-        else:
-            from artmuscle.config import robot_config
-
-            cfg = robot_config(robot)
-            opts: dict[str, Any] = {}
-            if horizon_s is not None:
-                opts["horizon_s"] = horizon_s
-            if dt_s is not None:
-                opts["dt_s"] = dt_s
-            try:
-                task_spec = TaskSpec(name=task_name, case=case, max_iter=max_iter,
-                                     options=opts)
-            except ValueError as e:
-                raise InputError(f"--task/--case: {e}") from None
-            ranges = {}
-            start = {n: current_value(cfg, resolve(cfg, n)) for n in names}
-        if fixed:
-            from artmuscle.design.params import apply_design
-
-            cfg = apply_design(cfg, fixed)
-        lim = {}
-        for n in names:
-            if n in given:
-                lim[n] = given[n]
-            elif n in ranges:
-                lim[n] = ranges[n]
-            else:
-                a, b = sorted((0.7 * start[n], 1.3 * start[n]))
-                lim[n] = (a, b) if a < b else (a - 1.0, b + 1.0)
+        cfg, task_spec, start, ranges, checks, fixed = _optimize_start(
+            task_name, names, from_results, robot, case, horizon_s, dt_s, max_iter)
+        lim = _optimize_bounds(names, given, ranges, start)
         out_dir = prepare_out(out or Path("out") / "design" / "optimize")
         with Progress(TextColumn("[bold]design optimize[/]"), BarColumn(),
                       MofNCompleteColumn(), TextColumn("{task.fields[last]}"),
@@ -255,3 +206,70 @@ def optimize(
                           "iterations")
 
     run_command(job)
+
+
+def _optimize_start(task_name: str, names: list[str], from_results: Path | None, robot: str,
+                    case: str, horizon_s: float | None, dt_s: float | None, max_iter: int
+                    ) -> tuple[Any, Any, dict[str, float], dict[str, tuple[float, float]],
+                               dict[str, float], dict[str, float]]:
+    """Where ``design optimize`` starts: ``(robot config, task spec, start values, the sweep's
+    ranges, the sweep's checks, the parameters held at the best point)``, from a sweep's
+    results (``--from``) or from the robot's own values."""
+    from artmuscle.design.params import apply_design, current_value, resolve
+    from artmuscle.design.spec import TaskSpec
+
+    fixed: dict[str, float] = {}
+    checks = {"max_limit_violation_deg": 2.0, "max_resim_error_pct": 5.0}
+    if from_results is not None:
+        spec, rows = _from_results(from_results)
+        if spec.task.name != task_name:
+            raise InputError(f"--task {task_name!r} differs from the sweep's task "
+                             f"{spec.task.name!r} in {from_results}")
+        from artmuscle.design.runner import best_row
+
+        best = best_row(rows, spec.metric_name, spec.maximize)
+        if best is None:
+            raise InputError(f"--from {from_results}: no successful point to start from")
+        cfg = spec.robot_config()
+        task_spec = spec.task
+        ranges = {p.name: (p.low, p.high) for p in spec.parameters}
+        checks = {"max_limit_violation_deg": spec.max_limit_violation_deg,
+                  "max_resim_error_pct": spec.max_resim_error_pct}
+        fixed = {p.name: float(best[p.name]) for p in spec.parameters if p.name not in names}
+        start = {n: float(best[n]) if n in best else current_value(cfg, resolve(cfg, n))
+                 for n in names}
+    else:
+        from artmuscle.config import robot_config
+
+        cfg = robot_config(robot)
+        opts: dict[str, Any] = {}
+        if horizon_s is not None:
+            opts["horizon_s"] = horizon_s
+        if dt_s is not None:
+            opts["dt_s"] = dt_s
+        try:
+            task_spec = TaskSpec(name=task_name, case=case, max_iter=max_iter, options=opts)
+        except ValueError as e:
+            raise InputError(f"--task/--case: {e}") from None
+        ranges = {}
+        start = {n: current_value(cfg, resolve(cfg, n)) for n in names}
+    if fixed:
+        cfg = apply_design(cfg, fixed)
+    return cfg, task_spec, start, ranges, checks, fixed
+
+
+def _optimize_bounds(names: list[str], given: dict[str, tuple[float, float]],
+                     ranges: dict[str, tuple[float, float]], start: dict[str, float]
+                     ) -> dict[str, tuple[float, float]]:
+    """Bounds per free parameter: ``--bounds``, else the sweep's range, else +-30 % of the
+    start (+-1 around a zero start)."""
+    lim = {}
+    for n in names:
+        if n in given:
+            lim[n] = given[n]
+        elif n in ranges:
+            lim[n] = ranges[n]
+        else:
+            a, b = sorted((0.7 * start[n], 1.3 * start[n]))
+            lim[n] = (a, b) if a < b else (a - 1.0, b + 1.0)
+    return lim
