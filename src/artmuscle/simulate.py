@@ -1,8 +1,12 @@
-"""Rollouts of an :class:`~artmuscle.model.arm.Arm`: open loop, closed loop, batched, adaptive.
+"""The one closed loop, and rollouts of an :class:`~artmuscle.model.arm.Arm`.
 
-- :func:`rollout`: fixed-step RK4 under a zero-order-hold command sequence (one ``lax.scan``).
-- :func:`closed_loop`: any :class:`~artmuscle.controller.Controller` in the loop, its command
-  clamped to the arm's pressure bounds, one ``lax.scan``.
+- :class:`Plant` / :func:`simulate`: the one closed loop of the project. Any plant (the arm,
+  the mismatched arm, the Hogan muscle, the ionic bender) under any
+  :class:`~artmuscle.controller.Controller`, one ``lax.scan``: at tick ``k`` (``t = k dt``)
+  the controller reads ``plant.measure(xp)``, its command passes ``plant.limit(u)`` and is
+  held while ``plant.step`` advances the plant by ``dt``.
+- :func:`closed_loop`: :func:`simulate` on the arm (:class:`ArmPlant`), the command clamped
+  to the arm's pressure bounds.
 - :func:`rollout_batch` / :func:`rollout_param_batch`: ``vmap`` over initial states and command
   sequences, or over stacked arm parameters (Monte-Carlo, sweeps).
 - :func:`rollout_adaptive`: diffrax (Dopri5, PID step control) for accuracy checks, the
@@ -14,6 +18,9 @@ Shapes: ``x0`` is ``(nx,)``, command sequences ``(N, 2n)`` in Pa, results ``xs``
 
 from __future__ import annotations
 
+import abc
+from typing import Any
+
 import diffrax
 import equinox as eqx
 import jax
@@ -21,8 +28,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.controller import Controller
+from artmuscle.controller import Controller, CState
 from artmuscle.model.arm import Arm
+
+PlantState = Any
 
 
 class Trajectory(eqx.Module):
@@ -78,6 +87,104 @@ def stack_arms(arms: list[Arm]) -> Arm:
     return eqx.combine(stacked, static)
 
 
+class Plant(eqx.Module):
+    """What :func:`simulate` closes a loop around: subclass and implement :meth:`step`.
+
+    The plant state ``xp`` is any PyTree (for the arm the state ``(nx,)``; for the mismatched
+    arm the true state and the valve delay line). The defaults are the ideal plant: it starts
+    at ``x0``, the controller sees its exact state and the command is applied as given.
+    """
+
+    def initial_state(self, x0: Array) -> PlantState:
+        """Plant state at ``t = 0`` for the (controller's) initial state ``x0``."""
+        return x0
+
+    @abc.abstractmethod
+    def step(self, xp: PlantState, u: Array, t_s: Array, dt_s: ArrayLike) -> PlantState:
+        """The plant state at ``t_s + dt_s`` under the command ``u`` held from ``t_s`` (s)."""
+
+    def measure(self, xp: PlantState, key: Array | None) -> Array:
+        """What the controller reads ``(nx,)``; ``key`` is a fresh PRNG key per tick (or
+        ``None`` when :func:`simulate` was given none)."""
+        return xp
+
+    def limit(self, u: Array) -> Array:
+        """The command as the actuators take it (clamped, quantised...), ``(nu,)``."""
+        return u
+
+
+class Run(eqx.Module):
+    """A run of :func:`simulate`, recorded at the ticks.
+
+    Attributes:
+        ts: ``(N+1,)`` tick times, s.
+        xps: plant states at the ticks, leaves ``(N+1, ...)``, the initial one first.
+        ys: ``(N, ny)`` measurements the controller read.
+        us: ``(N, nu)`` commands applied (after :meth:`Plant.limit`).
+        cstate: the controller state after the last tick.
+        cstates: controller states after each tick, leaves ``(N, ...)``, when recorded.
+    """
+
+    ts: Array
+    xps: PlantState
+    ys: Array
+    us: Array
+    cstate: CState
+    cstates: CState | None = None
+
+
+@eqx.filter_jit
+def simulate(plant: Plant, controller: Controller, x0: Array, dt_s: ArrayLike, n_steps: int,
+             *, key: Array | None = None, record_cstates: bool = False) -> Run:
+    """The closed loop: ``n_steps`` ticks of period ``dt_s`` (s), one ``lax.scan``.
+
+    At tick ``k`` (``t = k dt_s``): ``y = plant.measure(xp, key_k)``,
+    ``u, cstate = controller(t, y, cstate)``, ``u = plant.limit(u)``,
+    ``xp = plant.step(xp, u, t, dt_s)``. The controller starts from ``controller.init(x0)``,
+    the plant from ``plant.initial_state(x0)``.
+
+    Args:
+        plant: the plant.
+        controller: the controller.
+        x0: initial state in the controller's layout ``(nx,)``.
+        dt_s: tick period, s.
+        n_steps: number of ticks ``N`` (static).
+        key: PRNG key of the measurement noise, split once per tick; ``None``: no key.
+        record_cstates: also record the controller state after every tick (static).
+    """
+    xp0 = plant.initial_state(x0)
+
+    def tick(carry, k):
+        xp, cs, key = carry
+        km = None
+        if key is not None:
+            key, km = jax.random.split(key)
+        y = plant.measure(xp, km)
+        u, cs = controller(k * dt_s, y, cs)
+        u = plant.limit(u)
+        xp = plant.step(xp, u, k * dt_s, dt_s)
+        return (xp, cs, key), (xp, y, u, cs if record_cstates else None)
+
+    (_, cs, _), (xps, ys, us, css) = jax.lax.scan(
+        tick, (xp0, controller.init(x0), key), jnp.arange(n_steps))
+    xps = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), xp0, xps)
+    return Run(ts=dt_s * jnp.arange(n_steps + 1), xps=xps, ys=ys, us=us, cstate=cs,
+               cstates=css)
+
+
+class ArmPlant(Plant):
+    """The arm as a :class:`Plant`: RK4 steps, exact state, pressures clamped to the bounds."""
+
+    arm: Arm
+
+    def step(self, xp: Array, u: Array, t_s: Array, dt_s: ArrayLike) -> Array:
+        return self.arm.step(xp, u, dt_s)
+
+    def limit(self, u: Array) -> Array:
+        lo, hi = self.arm.pressure_bounds_pa
+        return jnp.clip(u, lo, hi)
+
+
 @eqx.filter_jit
 def closed_loop(arm: Arm, controller: Controller, x0: Array, dt_s: ArrayLike,
                 n_steps: int) -> Trajectory:
@@ -86,19 +193,8 @@ def closed_loop(arm: Arm, controller: Controller, x0: Array, dt_s: ArrayLike,
     The controller sees the exact state; its command is clamped to the arm's pressure bounds
     before it is applied (a controller never drives the plant outside them).
     """
-    lo, hi = arm.pressure_bounds_pa
-
-    def body(carry, k):
-        x, cs = carry
-        t = k * dt_s
-        u, cs = controller(t, x, cs)
-        u = jnp.clip(u, lo, hi)
-        x_next = arm.step(x, u, dt_s)
-        return (x_next, cs), (x_next, u)
-
-    (_, _), (xs, us) = jax.lax.scan(body, (x0, controller.init(x0)), jnp.arange(n_steps))
-    ts = dt_s * jnp.arange(n_steps + 1)
-    return Trajectory(ts=ts, xs=jnp.concatenate([x0[None], xs]), us=us)
+    run = simulate(ArmPlant(arm), controller, x0, dt_s, n_steps)
+    return Trajectory(ts=run.ts, xs=run.xps, us=run.us)
 
 
 def rollout_adaptive(arm: Arm, x0: Array, pressures_des_pa: Array, dt_s: float, *,

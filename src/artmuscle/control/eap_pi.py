@@ -44,8 +44,10 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
+from artmuscle import simulate as sim
+from artmuscle.control.pi import PIState
 from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
 from artmuscle.model import eap
@@ -82,13 +84,6 @@ class SineReference(eqx.Module):
 # Controller
 # ---------------------------------------------------------------------------------------
 
-class PIState(eqx.Module):
-    """Controller state: ``integral_m_s`` = int(e) dt (m s), ``t_prev_s`` last call time (s)."""
-
-    integral_m_s: Float[Array, ""]
-    t_prev_s: Float[Array, ""]
-
-
 class EapPIController(Controller):
     """Saturated PI (2.3) on the tip displacement ``x[0]``; output ``(1,)`` voltage (V).
 
@@ -122,7 +117,7 @@ class EapPIController(Controller):
         """``(v, e, integral_candidate)``: the command before saturation and its parts."""
         e = self.reference(t) - x[0]
         dt = t - cstate.t_prev_s
-        z = cstate.integral_m_s + dt * e
+        z = cstate.integral + dt * e
         return self.kp_v_per_m * e + self.ki_v_per_m_s * z, e, z
 
     def __call__(self, t: Float[Array, ""], x: Float[Array, " nx"], cstate: PIState
@@ -131,7 +126,7 @@ class EapPIController(Controller):
         u = jnp.clip(v, -self.u_limit_v, self.u_limit_v)
         if self.anti_windup == "conditional":
             pushing = (jnp.abs(v) > self.u_limit_v) & (e * v > 0.0)
-            z = jnp.where(pushing, cstate.integral_m_s, z)
+            z = jnp.where(pushing, cstate.integral, z)
         elif self.anti_windup == "back_calculation":
             dt = t - cstate.t_prev_s
             gain = jnp.where(self.ki_v_per_m_s > 0, self.ki_v_per_m_s, 1.0)
@@ -179,19 +174,66 @@ def _solve_feedthrough(params: eap.EapParams, controller: EapPIController, s: Ar
     return 0.5 * (lo + hi)
 
 
+class EapPlant(sim.Plant):
+    """The ionic bender as a :class:`~artmuscle.simulate.Plant`: state ``[x_m, u_prev_v]``,
+    command ``(1,)`` V, advanced exactly over each tick (:func:`artmuscle.model.eap.step`)."""
+
+    params: eap.EapParams
+
+    def step(self, xp: Array, u: Array, t_s: Array, dt_s: ArrayLike) -> Array:
+        return eap.step(self.params, xp, u[0], t_s, dt_s)
+
+
+class TickRecord(eqx.Module):
+    """State of :class:`ReadAfterJump`: the PI state and what the PI read and computed at the
+    last tick: displacement ``x_m`` (m), reference ``xd_m`` (m), unsaturated output ``v_v``."""
+
+    pi: PIState
+    x_m: Float[Array, ""]
+    xd_m: Float[Array, ""]
+    v_v: Float[Array, ""]
+
+
+class ReadAfterJump(Controller):
+    """The PI reading the displacement just after the voltage's jump (the feed-through).
+
+    With the ``"equivalent"`` form the displacement is a state and the PI reads ``x(t_i)``.
+    With the ``"absolute"`` form (2.8) ``x`` jumps with ``u``: the algebraic loop
+    ``u = sat(PI(x+(u)))`` is solved at each sample (:func:`_solve_feedthrough`) and the PI
+    reads ``x+``. Reads the plant state ``[x_m, u_prev_v]``.
+    """
+
+    pi: EapPIController
+    params: eap.EapParams
+
+    def init(self, x0: Float[Array, " 2"]) -> TickRecord:
+        z = jnp.zeros((), jnp.result_type(x0, float))
+        return TickRecord(self.pi.init(x0), z, z, z)
+
+    def __call__(self, t: Float[Array, ""], x: Float[Array, " 2"], cstate: TickRecord
+                 ) -> tuple[Float[Array, " 1"], TickRecord]:
+        y = x
+        if self.params.time_base == "absolute":
+            u_star = _solve_feedthrough(self.params, self.pi, x, cstate.pi, t)
+            y = eap.jump(self.params, x, u_star, t)
+        v, _, _ = self.pi.unsaturated(t, y, cstate.pi)
+        u, c1 = self.pi(t, y, cstate.pi)
+        return u, TickRecord(c1, y[0], self.pi.reference(t), v)
+
+
 @eqx.filter_jit
 def simulate(params: eap.EapParams, controller: EapPIController, n_steps: int,
              dt_s: Float[Array, ""], x0_m: float = 0.0) -> ClosedLoop:
-    """Fixed-step closed loop (one ``lax.scan``): controller at ``t_i``, voltage held over
-    ``[t_i, t_i + dt]``, actuator advanced exactly (:func:`artmuscle.model.eap.step`).
+    """The closed loop (:func:`artmuscle.simulate.simulate` on :class:`EapPlant` under
+    :class:`ReadAfterJump`): controller at ``t_i``, voltage held over ``[t_i, t_i + dt]``,
+    actuator advanced exactly (:func:`artmuscle.model.eap.step`).
 
     With the ``"equivalent"`` form the displacement is a state: the controller reads
     ``x(t_i)`` and the loop is explicit. The thesis's literal ``"absolute"`` form (2.8) has a
     direct feed-through (``x`` jumps with ``u``); sampled with a one-step delay its loop gain
     ``k kP`` (2.5 for the thesis's gains) would make it oscillate at the sampling rate, so, as
     in the thesis's continuous-time solution, the controller reads the displacement just
-    after the jump and the algebraic loop is solved at each sample
-    (:func:`_solve_feedthrough`).
+    after the jump and the algebraic loop is solved at each sample.
 
     Args:
         params: the actuator.
@@ -202,32 +244,16 @@ def simulate(params: eap.EapParams, controller: EapPIController, n_steps: int,
     """
     dt = jnp.asarray(dt_s)
     s0 = jnp.stack([jnp.asarray(x0_m, dt.dtype), jnp.zeros((), dt.dtype)])
-    c0 = controller.init(s0)
-    feedthrough = params.time_base == "absolute"
+    reader = ReadAfterJump(controller, params)
+    run = sim.simulate(EapPlant(params), reader, s0, dt, n_steps, record_cstates=True)
+    u_end, end = reader(n_steps * dt, run.xps[-1], run.cstate)
+    rec = run.cstates
 
-    def measure(s, c, t):
-        if not feedthrough:
-            return s
-        return eap.jump(params, s, _solve_feedthrough(params, controller, s, c, t), t)
+    def cat(a: Array, b: Array) -> Array:
+        return jnp.concatenate([a, jnp.atleast_1d(b)])
 
-    def body(carry, i):
-        s, c = carry
-        t = i * dt
-        y = measure(s, c, t)
-        v, _, _ = controller.unsaturated(t, y, c)
-        u, c1 = controller(t, y, c)
-        s1 = eap.step(params, s, u[0], t, dt)
-        return (s1, c1), (y[0], controller.reference(t), u[0], v)
-
-    (s_end, c_end), (xs, xds, us, vs) = jax.lax.scan(body, (s0, c0), jnp.arange(n_steps))
-    t_end = n_steps * dt
-    y_end = measure(s_end, c_end, t_end)
-    v_end, _, _ = controller.unsaturated(t_end, y_end, c_end)
-    u_end, _ = controller(t_end, y_end, c_end)
-    cat = jnp.concatenate
-    return ClosedLoop(t_s=jnp.arange(n_steps + 1) * dt,
-                      x_m=cat([xs, y_end[:1]]), xd_m=cat([xds, controller.reference(t_end)[None]]),
-                      u_v=cat([us, u_end]), v_v=cat([vs, v_end[None]]))
+    return ClosedLoop(t_s=run.ts, x_m=cat(rec.x_m, end.x_m), xd_m=cat(rec.xd_m, end.xd_m),
+                      u_v=cat(run.us[:, 0], u_end), v_v=cat(rec.v_v, end.v_v))
 
 
 # ---------------------------------------------------------------------------------------

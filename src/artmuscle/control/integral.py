@@ -35,16 +35,18 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from artmuscle.controller import Controller
 from artmuscle.errors import check_range
+from artmuscle.simulate import Plant, simulate
 
 NX = 3
 
 
-class HoganMuscle(eqx.Module):
-    """Normalised rectilinear muscle with a load (thesis 4.4-4.5).
+class HoganMuscle(Plant):
+    """Normalised rectilinear muscle with a load (thesis 4.4-4.5), a
+    :class:`~artmuscle.simulate.Plant` of state ``[x_m, dx_m_s, u_a]`` and command ``(1,)``.
 
     Attributes:
         xmax_m: maximum contraction ``xmax`` (m).
@@ -61,6 +63,10 @@ class HoganMuscle(eqx.Module):
     mass_ratio: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.05)
     lag_s: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.05)
     gravity_m_s2: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=9.81)
+
+    def step(self, xp: Array, u: Array, t_s: Array, dt_s: ArrayLike) -> Array:
+        """One RK4 step (:func:`rk4_step`) with the activation ``u[0]`` held."""
+        return rk4_step(self, xp, u[0], dt_s)
 
 
 def check_muscle(p: HoganMuscle) -> HoganMuscle:
@@ -143,34 +149,18 @@ class IntegralRun(eqx.Module):
 
 
 @eqx.filter_jit
-def simulate(p: HoganMuscle, controller: Controller, n_steps: int, dt_s: Float[Array, ""],
-             x0_m: Float[Array, ""], u0: Float[Array, ""]) -> IntegralRun:
-    """Fixed-step closed loop (one ``lax.scan``, RK4, control held over each step).
-
-    Args:
-        p: the muscle.
-        controller: any controller of the position (e.g. :class:`SingleIntegralController`).
-        n_steps: number of steps (static).
-        dt_s: step (s).
-        x0_m: initial position (m), at rest.
-        u0: initial lagged activation (hold the load: :func:`equilibrium_activation`).
-    """
+def _run(p: HoganMuscle, controller: Controller, n_steps: int, dt_s: Float[Array, ""],
+         x0_m: Float[Array, ""], u0: Float[Array, ""]) -> IntegralRun:
+    """:func:`artmuscle.simulate.simulate` on the muscle, from rest at ``x0_m`` with the lagged
+    activation ``u0``; the last command is the one computed at the final time."""
     dt = jnp.asarray(dt_s)
     s0 = jnp.stack([jnp.asarray(x0_m, dt.dtype), jnp.zeros((), dt.dtype),
                     jnp.asarray(u0, dt.dtype)])
-    c0 = controller.init(s0)
-
-    def body(carry, i):
-        s, c = carry
-        u, c1 = controller(i * dt, s, c)
-        s1 = rk4_step(p, s, u[0], dt)
-        return (s1, c1), (s, u[0])
-
-    (s_end, c_end), (ss, us) = jax.lax.scan(body, (s0, c0), jnp.arange(n_steps))
-    u_end, _ = controller(n_steps * dt, s_end, c_end)
-    ss = jnp.concatenate([ss, s_end[None]])
-    return IntegralRun(jnp.arange(n_steps + 1) * dt, ss[:, 0], ss[:, 1],
-                       jnp.concatenate([us, u_end]), ss[:, 2])
+    run = simulate(p, controller, s0, dt, n_steps)
+    ss = run.xps
+    u_end, _ = controller(n_steps * dt, ss[-1], run.cstate)
+    return IntegralRun(run.ts, ss[:, 0], ss[:, 1], jnp.concatenate([run.us[:, 0], u_end]),
+                       ss[:, 2])
 
 
 # ---------------------------------------------------------------------------------------
@@ -233,7 +223,7 @@ def _settling_time(t: Array, x: Array, target: Array, x0: Array, tol: float) -> 
     return jnp.where(idx >= n - 1, jnp.inf, t[jnp.clip(idx + 1, 0, n - 1)])
 
 
-class StepReport(eqx.Module):
+class IntegralStepReport(eqx.Module):
     """Metrics of a step ``x0 -> xd``: overshoot (% of the step), 2 % settling time (s,
     ``inf`` if not settled), final error ``xd - x(end)`` (m), and the run."""
 
@@ -243,11 +233,11 @@ class StepReport(eqx.Module):
     run: IntegralRun
 
 
-def _report(run: IntegralRun, target: Array, x0: Array) -> StepReport:
+def _report(run: IntegralRun, target: Array, x0: Array) -> IntegralStepReport:
     step = target - x0
     over = 100.0 * jnp.maximum(jnp.max((run.x_m - target) * jnp.sign(step)), 0.0) / jnp.abs(step)
     finite = jnp.all(jnp.isfinite(run.x_m))
-    return StepReport(jnp.where(finite, over, jnp.inf),
+    return IntegralStepReport(jnp.where(finite, over, jnp.inf),
                       jnp.where(finite, _settling_time(run.t_s, run.x_m, target, x0, 0.02),
                                 jnp.inf),
                       target - run.x_m[-1], run)
@@ -255,7 +245,7 @@ def _report(run: IntegralRun, target: Array, x0: Array) -> StepReport:
 
 def step_experiment(p: HoganMuscle, ki_per_m_s: float = 10.0, target_m: float = 0.07,
                     x0_m: float = 0.0, duration_s: float = 10.0, dt_s: float = 1e-3,
-                    u0: float | None = None) -> StepReport:
+                    u0: float | None = None) -> IntegralStepReport:
     """Step ``x0 -> xd`` under the single integral action (thesis Fig. 4.1).
 
     Raises:
@@ -273,7 +263,7 @@ def step_experiment(p: HoganMuscle, ki_per_m_s: float = 10.0, target_m: float = 
     u_init = float(equilibrium_activation(p, jnp.asarray(x0_m))) if u0 is None else u0
     ctrl = SingleIntegralController(ki_per_m_s, target_m, u_init)
     n = max(1, round(duration_s / dt_s))
-    run = simulate(p, ctrl, n, jnp.asarray(dt_s), jnp.asarray(x0_m), jnp.asarray(u_init))
+    run = _run(p, ctrl, n, jnp.asarray(dt_s), jnp.asarray(x0_m), jnp.asarray(u_init))
     return _report(run, jnp.asarray(target_m), jnp.asarray(x0_m))
 
 
@@ -306,7 +296,7 @@ def load_sweep(p: HoganMuscle, load_ratios: Array, ki_per_m_s: float = 10.0,
     def one(r):
         q = eqx.tree_at(lambda m: m.load_ratio, p, r)
         u_init = equilibrium_activation(q, x0)
-        run = simulate(q, SingleIntegralController(ki_per_m_s, target_m, u_init), n, dt, x0,
+        run = _run(q, SingleIntegralController(ki_per_m_s, target_m, u_init), n, dt, x0,
                        u_init)
         rep = _report(run, jnp.asarray(target_m), x0)
         return rep.overshoot_pct, rep.settling_time_s, rep.final_error_m, run.x_m

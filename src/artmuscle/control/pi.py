@@ -25,10 +25,16 @@ from artmuscle.model.arm import Arm, inverse_statics
 
 
 class PIState(eqx.Module):
-    """Controller state: the error integral ``(n,)`` (rad s) and the previous call time (s)."""
+    """State of a PI controller (this module's and :mod:`artmuscle.control.eap_pi`'s).
+
+    Attributes:
+        integral: the error integral, shaped like the error (here ``(n,)`` in rad s; the ionic
+            bender's ``()`` in m s).
+        t_prev_s: the time of the previous call, s.
+    """
 
     integral: Array
-    t_prev: Array
+    t_prev_s: Array
 
 
 class FeedForwardPI(Controller):
@@ -65,12 +71,12 @@ class FeedForwardPI(Controller):
 
     def init(self, x0: Array) -> PIState:
         n = self.arm.n_joints
-        return PIState(integral=jnp.zeros(n, dtype=x0.dtype), t_prev=jnp.asarray(0.0))
+        return PIState(integral=jnp.zeros(n, dtype=x0.dtype), t_prev_s=jnp.asarray(0.0))
 
     def __call__(self, t: ArrayLike, x: Array, cstate: PIState) -> tuple[Array, PIState]:
         n = self.arm.n_joints
         t = jnp.asarray(t, dtype=float)
-        dt = jnp.maximum(t - cstate.t_prev, 0.0)
+        dt = jnp.maximum(t - cstate.t_prev_s, 0.0)
         e = self.reference(t) - x[:n]
         p_ff = self.feedforward(t)
         lo, hi = self.arm.pressure_bounds_pa
@@ -89,7 +95,7 @@ class FeedForwardPI(Controller):
         freeze = (push_up & (e > 0)) | (push_down & (e < 0))
         integral = jnp.where(freeze, cstate.integral, trial)
         _, u = command(integral)
-        return u, PIState(integral=integral, t_prev=t)
+        return u, PIState(integral=integral, t_prev_s=t)
 
 
 def valve_bandwidth_hz(arm: Arm, q: ArrayLike) -> Array:

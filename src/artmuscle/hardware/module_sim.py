@@ -39,6 +39,7 @@ from artmuscle.hardware import protocol as proto
 from artmuscle.hardware.signals import sigterm_as_interrupt
 from artmuscle.io.codec import pressure_from_word
 from artmuscle.model.arm import Arm
+from artmuscle.simulate import ArmPlant
 
 
 @dataclass(frozen=True)
@@ -105,14 +106,18 @@ class ModuleStats:
 
 
 def _make_advance(arm: Arm, dt_s: float) -> jax.stages.Compiled:
-    """``advance(x, pdes, n) -> x`` after ``n`` RK4 steps of ``dt_s``, compiled ahead of time.
+    """``advance(x, pdes, n) -> x`` after ``n`` steps of ``dt_s`` of the arm's
+    :class:`~artmuscle.simulate.ArmPlant` (the plant of the closed loop), compiled ahead of time.
 
     One executable for every ``n`` (a traced int32). Held as a :class:`jax.stages.Compiled`,
-    it can never recompile in the serving thread, not even after ``jax.clear_caches()``.
+    it can never recompile in the serving thread, not even after ``jax.clear_caches()``. The
+    command is applied as the words give it (no clamp: the word map's range is the module's).
     """
+    plant = ArmPlant(arm)
 
     def advance(x, pdes, n):
-        return jax.lax.fori_loop(0, n, lambda _, xx: arm.step(xx, pdes, dt_s), x)
+        # the arm is time-invariant: the step's time is counted from this call
+        return jax.lax.fori_loop(0, n, lambda i, xx: plant.step(xx, pdes, i * dt_s, dt_s), x)
 
     x = jax.ShapeDtypeStruct((arm.nx,), jnp.result_type(float))
     p = jax.ShapeDtypeStruct((arm.n_muscles,), jnp.result_type(float))

@@ -55,12 +55,26 @@ from artmuscle.model import joint as joint_mod
 from artmuscle.model.arm import Arm, rk4, static_equilibrium
 from artmuscle.model.muscle import tondu_force, volume
 from artmuscle.model.valve import pressure_acceleration
+from artmuscle.simulate import Plant, simulate
 from artmuscle.units import PA_PER_BAR
 
-__all__ = ["PRESETS", "MismatchConfig", "MismatchTrajectory", "MismatchedPlant",
-           "closed_loop", "hysteresis_rate", "load_mismatch", "measure", "muscle_forces",
-           "nominal_plant", "plant_dynamics", "plant_initial_state", "quantise_command_pa",
-           "sample_plants"]
+__all__ = [
+    "PRESETS",
+    "MismatchConfig",
+    "MismatchTrajectory",
+    "MismatchedPlant",
+    "TickedPlant",
+    "closed_loop",
+    "hysteresis_rate",
+    "load_mismatch",
+    "measure",
+    "muscle_forces",
+    "nominal_plant",
+    "plant_dynamics",
+    "plant_initial_state",
+    "quantise_command_pa",
+    "sample_plants",
+]
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -421,6 +435,40 @@ class MismatchTrajectory(eqx.Module):
         return self.xps[..., :self.xps.shape[-1] * 3 // 4]
 
 
+class TickedPlant(Plant):
+    """The imperfect plant as a controller ticking every ``substeps`` sensor periods meets it.
+
+    State ``(xp (8n,), delay line (delay_steps + 1, 2n))``. The controller reads
+    :func:`measure`; its command is clamped to the arm's pressure bounds and quantised to the
+    16-bit word (when configured); each of the ``substeps`` RK4 steps of ``plant.dt_s``
+    (:func:`plant_step`) pushes it into the delay line and applies the oldest entry.
+    """
+
+    plant: MismatchedPlant
+    substeps: int = eqx.field(static=True)
+
+    def initial_state(self, x0: Array) -> tuple[Array, Array]:
+        n = self.plant.arm.n_joints
+        return (plant_initial_state(self.plant, x0),
+                jnp.tile(x0[2 * n:4 * n], (self.plant.delay_steps + 1, 1)))
+
+    def measure(self, xp: tuple[Array, Array], key: Array | None) -> Array:
+        return measure(self.plant, xp[0], key)
+
+    def limit(self, u: Array) -> Array:
+        u = jnp.clip(u, self.plant.arm.pressure_min_pa, self.plant.arm.pressure_max_pa)
+        return quantise_command_pa(u) if self.plant.quantise_commands else u
+
+    def step(self, xp: tuple[Array, Array], u: Array, t_s: Array, dt_s: ArrayLike
+             ) -> tuple[Array, Array]:
+        def sub_step(c, _):
+            xpi, b = c
+            b = jnp.concatenate([u[None], b[:-1]], axis=0)
+            return (plant_step(self.plant, xpi, b[-1]), b), None
+
+        return jax.lax.scan(sub_step, xp, None, length=self.substeps)[0]
+
+
 @eqx.filter_jit
 def closed_loop(plant: MismatchedPlant, controller: Controller, x0: Array, control_dt_s: float,
                 n_ticks: int, key: Array) -> MismatchTrajectory:
@@ -429,40 +477,16 @@ def closed_loop(plant: MismatchedPlant, controller: Controller, x0: Array, contr
     At each tick the controller gets the latest measurement (sensor rate ``1 / plant.dt_s``);
     its command is clamped to the nominal arm's pressure bounds, quantised to the 16-bit word
     (when configured), delayed by ``plant.delay_steps`` sensor periods and held while the
-    plant integrates ``control_dt_s / plant.dt_s`` RK4 steps. ``x0`` is the nominal initial
-    state ``(6n,)``; the plant starts at its own rest state (:func:`plant_initial_state`).
+    plant integrates ``control_dt_s / plant.dt_s`` RK4 steps (:class:`TickedPlant` in
+    :func:`artmuscle.simulate.simulate`). ``x0`` is the nominal initial state ``(6n,)``; the
+    plant starts at its own rest state (:func:`plant_initial_state`).
 
     ``control_dt_s`` and ``n_ticks`` are static (Python numbers).
     """
-    sub = max(round(control_dt_s / plant.dt_s), 1)
-    lo = plant.arm.pressure_min_pa
-    hi = plant.arm.pressure_max_pa
-    n = plant.arm.n_joints
-    xp0 = plant_initial_state(plant, x0)
-    buf0 = jnp.tile(x0[2 * n:4 * n], (plant.delay_steps + 1, 1))
-
-    def tick(carry, k):
-        xp, buf, cs, key = carry
-        key, km = jax.random.split(key)
-        y = measure(plant, xp, km)
-        u, cs = controller(k * control_dt_s, y, cs)
-        u = jnp.clip(u, lo, hi)
-        if plant.quantise_commands:
-            u = quantise_command_pa(u)
-
-        def sub_step(c, _):
-            xpi, b = c
-            b = jnp.concatenate([u[None], b[:-1]], axis=0)
-            return (plant_step(plant, xpi, b[-1]), b), None
-
-        (xp, buf), _ = jax.lax.scan(sub_step, (xp, buf), None, length=sub)
-        return (xp, buf, cs, key), (xp, y, u)
-
-    (_, _, cs, _), (xps, ys, us) = jax.lax.scan(
-        tick, (xp0, buf0, controller.init(x0), key), jnp.arange(n_ticks))
-    ts = control_dt_s * jnp.arange(n_ticks + 1)
-    return MismatchTrajectory(ts=ts, xps=jnp.concatenate([xp0[None], xps]), ys=ys, us=us,
-                              cstate=cs)
+    ticked = TickedPlant(plant, max(round(control_dt_s / plant.dt_s), 1))
+    run = simulate(ticked, controller, x0, control_dt_s, n_ticks, key=key)
+    return MismatchTrajectory(ts=run.ts, xps=run.xps[0], ys=run.ys, us=run.us,
+                              cstate=run.cstate)
 
 
 def config_summary(cfg: MismatchConfig) -> dict[str, Any]:
