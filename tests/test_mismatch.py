@@ -13,7 +13,9 @@ from artmuscle.config import load_robot
 from artmuscle.controller import Controller
 from artmuscle.errors import ConfigError, InputError
 from artmuscle.io.codec import pressure_from_word, quantise_command_pa, word_from_pressure
+from artmuscle.model.arm import static_equilibrium
 from artmuscle.robustness import mismatch as mm
+from artmuscle.simulate import closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -181,6 +183,19 @@ def test_valve_delay_shifts_the_response(arm):
         runs[delay] = np.asarray(tr.xs[:, 4])  # shoulder agonist pressure
     moved = {d: int(np.argmax(np.abs(p - 2.5e5) > 1e3)) for d, p in runs.items()}
     assert moved[0.03] - moved[0.0] == 3
+
+
+def test_with_every_mismatch_off_the_ticked_plant_is_the_arms_closed_loop(arm):
+    """The same one loop: the ``none`` plant ticked at its sensor rate follows the arm."""
+    p0 = jnp.full(4, 2.5e5)
+    x0 = arm.make_state(static_equilibrium(arm, p0), pressures_pa=p0)
+    ctrl = _Hold(jnp.array([3.5e5, 1.5e5, 3.0e5, 2.0e5]), 0.02)
+    plant = mm.nominal_plant(arm)
+    tr = mm.closed_loop(plant, ctrl, x0, plant.dt_s, 120, jax.random.PRNGKey(0))
+    ref = closed_loop(arm, ctrl, x0, plant.dt_s, 120)
+    np.testing.assert_array_equal(tr.us, ref.us)
+    np.testing.assert_allclose(tr.xs, ref.xs, rtol=1e-9, atol=1e-6)
+    np.testing.assert_array_equal(tr.ys, tr.xs[:-1])  # no noise: the exact state
 
 
 def test_sampling_is_seeded_and_bounded(arm):

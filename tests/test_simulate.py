@@ -1,6 +1,8 @@
-"""Rollouts: steps settle at the joint equilibrium, batches agree, closed loop clamps."""
+"""Rollouts: steps settle at the joint equilibrium, batches agree; the one closed loop
+(:func:`simulate`): tick order, noise keys, recorded states, replay = open loop, clamps."""
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -74,3 +76,78 @@ def test_equilibrium_is_found_from_the_hanging_pose():
     p = jnp.array([1.0, 3.0, 3.5, 0.5]) * 1e5
     q = static_equilibrium(ARM, p)
     np.testing.assert_allclose(ARM.muscle_torques(q, p), ARM.gravity_torque(q), atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- the one loop
+
+
+class Integrator(sim.Plant):
+    """``x+ = x + u dt``; measured with unit Gaussian noise when given a key; ``|u| <= 1``."""
+
+    def step(self, xp, u, t_s, dt_s):
+        return xp + u * dt_s
+
+    def measure(self, xp, key):
+        return xp if key is None else xp + jax.random.normal(key, xp.shape)
+
+    def limit(self, u):
+        return jnp.clip(u, -1.0, 1.0)
+
+
+class Proportional(Controller):
+    """``u = 2 (1 - x)``; counts its calls and records the time of each."""
+
+    def init(self, x0):
+        return (jnp.zeros((), int), jnp.full((), -1.0))
+
+    def __call__(self, t, x, cstate):
+        return 2.0 * (1.0 - x), (cstate[0] + 1, jnp.asarray(t, float))
+
+
+def test_the_loop_measures_commands_limits_then_steps():
+    x0 = jnp.array([0.0, 0.9])
+    run = sim.simulate(Integrator(), Proportional(), x0, 0.1, 30, record_cstates=True)
+    assert run.xps.shape == (31, 2) and run.ys.shape == (30, 2) and run.us.shape == (30, 2)
+    np.testing.assert_array_equal(run.ys, run.xps[:-1])  # no key: the exact state
+    np.testing.assert_array_equal(run.us, np.clip(2.0 * (1.0 - run.xps[:-1]), -1.0, 1.0))
+    np.testing.assert_allclose(run.xps[1:], run.xps[:-1] + 0.1 * run.us, rtol=0, atol=1e-15)
+    assert float(run.us[0, 0]) == 1.0  # clamped: 2 (1 - 0) = 2
+    np.testing.assert_allclose(run.ts, 0.1 * np.arange(31))
+    np.testing.assert_allclose(run.cstates[1], 0.1 * np.arange(30))  # called at t = k dt
+    assert int(run.cstate[0]) == 30 and int(run.cstates[0][-1]) == 30
+
+
+def test_the_noise_key_is_split_once_per_tick_and_seeds_the_run():
+    x0 = jnp.zeros(2)
+    a = sim.simulate(Integrator(), Proportional(), x0, 0.1, 20, key=jax.random.PRNGKey(1))
+    b = sim.simulate(Integrator(), Proportional(), x0, 0.1, 20, key=jax.random.PRNGKey(1))
+    c = sim.simulate(Integrator(), Proportional(), x0, 0.1, 20, key=jax.random.PRNGKey(2))
+    np.testing.assert_array_equal(a.ys, b.ys)
+    assert not np.allclose(a.ys, c.ys)
+    noise = np.asarray(a.ys - a.xps[:-1])
+    key, expected = jax.random.PRNGKey(1), []
+    for _ in range(20):
+        key, km = jax.random.split(key)
+        expected.append(jax.random.normal(km, (2,)))
+    np.testing.assert_allclose(noise, np.stack(expected), atol=1e-12)
+    assert a.cstates is None
+
+
+class Replay(Controller):
+    """Plays a command table row by row, whatever it measures."""
+
+    table: jnp.ndarray
+
+    def init(self, x0):
+        return jnp.zeros((), int)
+
+    def __call__(self, t, x, cstate):
+        return self.table[cstate], cstate + 1
+
+
+def test_a_replayed_table_in_the_loop_is_the_open_loop_rollout():
+    us = sim.step_commands([2, 2, 2, 2], 150, 2e-3, 0.1, [3, 1, 3.5, 0.5])
+    x0 = ARM.make_state(jnp.array([0.1, 0.2]), pressures_pa=jnp.full(4, 2e5))
+    tr = sim.closed_loop(ARM, Replay(us), x0, 2e-3, 150)
+    np.testing.assert_array_equal(tr.us, us)
+    np.testing.assert_allclose(tr.xs, sim.rollout(ARM, x0, us, 2e-3), rtol=1e-12, atol=1e-9)
