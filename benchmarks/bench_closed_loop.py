@@ -1,6 +1,7 @@
 """Wall time of every closed loop of the project (issue 14, "one closed loop").
 
-One row per plant, each timed after its compile, median of ``--repeats`` runs:
+One row per plant, each timed after its compile, median of ``--repeats`` runs (wall and
+process CPU time):
 
 - ``arm``: the 2-DoF arm under the feed-forward PI (eq. 5.3), 2000 ticks of 2 ms;
 - ``mismatch``: the ``nominal`` mismatched arm (noise, delay, 16-bit words), 200 ticks of
@@ -24,18 +25,21 @@ import statistics
 import time
 
 
-def _median_ms(fn, repeats: int) -> tuple[float, float]:
+def _median_ms(fn, repeats: int) -> tuple[float, float, float]:
+    """``(wall ms, process CPU ms, first call s)``: medians over ``repeats`` calls. The CPU
+    time (all threads) is what to compare on a loaded, shared machine."""
     import jax
 
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
     first = time.perf_counter() - t0
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn())
-        times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(times), first
+        wall.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.process_time() - c0))
+    return statistics.median(wall), statistics.median(cpu), first
 
 
 def cases() -> dict:
@@ -82,13 +86,15 @@ def main() -> None:
     artmuscle.setup()
     rows = []
     for name, fn in cases().items():
-        ms, first = _median_ms(fn, args.repeats)
-        rows.append({"loop": name, "median_ms": round(ms, 3), "first_call_s": round(first, 2)})
+        ms, cpu_ms, first = _median_ms(fn, args.repeats)
+        rows.append({"loop": name, "median_ms": round(ms, 3), "cpu_ms": round(cpu_ms, 3),
+                     "first_call_s": round(first, 2)})
     if args.json:
         print(json.dumps({"rows": rows}))
         return
     for r in rows:
-        print(f"{r['loop']:>11}  {r['median_ms']:10.2f} ms  (first call {r['first_call_s']} s)")
+        print(f"{r['loop']:>11}  {r['median_ms']:10.2f} ms wall  {r['cpu_ms']:10.2f} ms CPU  "
+              f"(first call {r['first_call_s']} s)")
 
 
 if __name__ == "__main__":
