@@ -228,12 +228,10 @@ def simulate(params: eap.EapParams, controller: EapPIController, n_steps: int,
     :class:`ReadAfterJump`): controller at ``t_i``, voltage held over ``[t_i, t_i + dt]``,
     actuator advanced exactly (:func:`artmuscle.model.eap.step`).
 
-    With the ``"equivalent"`` form the displacement is a state: the controller reads
-    ``x(t_i)`` and the loop is explicit. The thesis's literal ``"absolute"`` form (2.8) has a
-    direct feed-through (``x`` jumps with ``u``); sampled with a one-step delay its loop gain
-    ``k kP`` (2.5 for the thesis's gains) would make it oscillate at the sampling rate, so, as
-    in the thesis's continuous-time solution, the controller reads the displacement just
-    after the jump and the algebraic loop is solved at each sample.
+    The thesis's literal ``"absolute"`` form (2.8) has a direct feed-through; sampled with a
+    one-step delay its loop gain ``k kP`` (2.5 for the thesis's gains) would make it oscillate
+    at the sampling rate, so, as in the thesis's continuous-time solution, the controller
+    reads the displacement just after the jump (:class:`ReadAfterJump`).
 
     Args:
         params: the actuator.
