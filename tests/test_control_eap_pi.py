@@ -39,7 +39,7 @@ def test_linear_pi_on_linear_plant_settles_in_the_requested_time():
     wn_tr = pi.reduced_response_time(1.0)
     g = pi.linear_pi_gains(float(k), float(T), 2.0, wn_tr=wn_tr)
     ctrl = pi.EapPIController(g.kp_v_per_m, g.ki_v_per_m_s, pi.StepReference(1e-3), 1e3)
-    run = pi.simulate(lin, ctrl, 4000, jnp.asarray(0.002))
+    run = pi.run_closed_loop(lin, ctrl, 4000, jnp.asarray(0.002))
     # the zero -kI/kP makes it faster than the pure second order, with some overshoot
     assert float(pi.response_time(run.t_s, run.x_m, jnp.asarray(1e-3))) < 2.5
     assert abs(float(run.x_m[-1]) - 1e-3) < 1e-5
@@ -70,7 +70,7 @@ def test_ramp_error_estimate_matches_simulated_tracking():
             return self.target_m * t
 
     ctrl = pi.EapPIController(2e3, ki, Ramp(slope), 2.0)
-    run = pi.simulate(p, ctrl, 4000, jnp.asarray(0.01))
+    run = pi.run_closed_loop(p, ctrl, 4000, jnp.asarray(0.01))
     err = float(run.xd_m[-1] - run.x_m[-1])
     k_here = float(eap.parameters_at(p, run.u_v[-1])[0])
     assert err == pytest.approx(pi.ramp_tracking_error(slope, k_here, ki), rel=0.2)
@@ -87,7 +87,7 @@ def test_anti_windup_recovers_faster_than_windup():
     runs = {}
     for scheme in ("conditional", "back_calculation", "none"):
         ctrl = pi.EapPIController(1e3, 2e3, Schedule(5e-3), 2.0, anti_windup=scheme)
-        runs[scheme] = pi.simulate(p, ctrl, 6000, jnp.asarray(0.01))
+        runs[scheme] = pi.run_closed_loop(p, ctrl, 6000, jnp.asarray(0.01))
     t = np.asarray(runs["none"].t_s)
     after = t >= 20.0
 

@@ -218,7 +218,7 @@ def _plot_tune(params, k_mean: float, t_mean: float, gains, path: Path) -> Path:
     for name, p in (("mean linear model", lin), ("non-linear model", params)):
         ctrl = eap_pi.EapPIController(gains.kp_v_per_m, gains.ki_v_per_m_s,
                                       eap_pi.StepReference(1e-3), 1e3)
-        run = eap_pi.simulate(eqx_replace_limit(p), ctrl, 1000, jnp.asarray(0.01))
+        run = eap_pi.run_closed_loop(eqx_replace_limit(p), ctrl, 1000, jnp.asarray(0.01))
         a1.plot(run.t_s, 1e3 * run.x_m, label=name)
         a2.plot(run.t_s, run.u_v, label=name)
     a1.axhline(1.0, c="k", ls="--", lw=0.8)

@@ -222,7 +222,7 @@ class ReadAfterJump(Controller):
 
 
 @eqx.filter_jit
-def simulate(params: eap.EapParams, controller: EapPIController, n_steps: int,
+def run_closed_loop(params: eap.EapParams, controller: EapPIController, n_steps: int,
              dt_s: Float[Array, ""], x0_m: float = 0.0) -> ClosedLoop:
     """The closed loop (:func:`artmuscle.simulate.simulate` on :class:`EapPlant` under
     :class:`ReadAfterJump`): controller at ``t_i``, voltage held over ``[t_i, t_i + dt]``,
@@ -345,7 +345,7 @@ def step_experiment(params: eap.EapParams, target_m: float, kp_v_per_m: float = 
     ulim = params.voltage_limit_v if u_limit_v is None else u_limit_v
     ctrl = EapPIController(kp_v_per_m, ki_v_per_m_s, StepReference(target_m), ulim,
                            anti_windup=anti_windup)
-    run = simulate(params, ctrl, _n_steps(duration_s, dt_s), jnp.asarray(dt_s))
+    run = run_closed_loop(params, ctrl, _n_steps(duration_s, dt_s), jnp.asarray(dt_s))
     tail = max(1, run.x_m.shape[0] // 20)
     return StepReport(
         response_time_s=response_time(run.t_s, run.x_m, jnp.asarray(target_m)),
@@ -374,7 +374,7 @@ def sine_experiment(params: eap.EapParams, amplitude_m: float, period_s: float,
     check_range("n_periods", n_periods, 0.0, None, low_open=True)
     ctrl = EapPIController(kp_v_per_m, ki_v_per_m_s, SineReference(amplitude_m, period_s),
                            params.voltage_limit_v, anti_windup=anti_windup)
-    run = simulate(params, ctrl, _n_steps(n_periods * period_s, dt_s), jnp.asarray(dt_s))
+    run = run_closed_loop(params, ctrl, _n_steps(n_periods * period_s, dt_s), jnp.asarray(dt_s))
     err = run.xd_m - run.x_m
     return SineReport(max_abs_error_m=jnp.max(jnp.abs(err)), min_error_m=jnp.min(err),
                       max_error_m=jnp.max(err),
@@ -397,7 +397,7 @@ def step_table(params: eap.EapParams, targets_m: Array, kp_v_per_m: float = 1000
     def one(target):
         ctrl = EapPIController(kp_v_per_m, ki_v_per_m_s, StepReference(target),
                                params.voltage_limit_v)
-        run = simulate(params, ctrl, n, dt)
+        run = run_closed_loop(params, ctrl, n, dt)
         tail = max(1, n // 20)
         return (response_time(run.t_s, run.x_m, target), overshoot_pct(run.x_m, target),
                 jnp.mean(run.xd_m[-tail:] - run.x_m[-tail:]))

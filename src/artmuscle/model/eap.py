@@ -210,7 +210,7 @@ def jump(params: EapParams, state: Float[Array, " 2"], u_v: Float[Array, ""],
 
     ``x+ = x + k (1 - exp(-t^r/T)) (u - u_prev)``, parameters at the new voltage (clipped to
     ``+-ulim``). This direct feed-through makes the closed loop algebraic (see
-    :func:`artmuscle.control.eap_pi.simulate`). Returns ``[x+, u]``.
+    :func:`artmuscle.control.eap_pi.run_closed_loop`). Returns ``[x+, u]``.
     """
     u = saturate_voltage(params, u_v)
     k, T, r = parameters_at(params, u)

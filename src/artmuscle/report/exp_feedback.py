@@ -178,7 +178,7 @@ def _eap_steps(params, targets_m, kp, ki, n_steps: int, dt_s):
     def one(target):
         ctrl = eap_pi.EapPIController(kp, ki, eap_pi.StepReference(target),
                                       params.voltage_limit_v)
-        run = eap_pi.simulate(params, ctrl, n_steps, dt_s)
+        run = eap_pi.run_closed_loop(params, ctrl, n_steps, dt_s)
         return run.t_s, run.x_m, run.u_v
 
     return jax.vmap(one)(targets_m)
