@@ -3,14 +3,19 @@
 The model ``M(q) ddq + C dq + G = T(q, P) - fv dq - Tc tanh(dq/vc)`` with the valve dynamics
 ``ddP + 2 wn dP + wn^2 P = wn^2 Pdes(t - d)`` (3.24-3.25) is simulated from each log's measured
 initial state under the logged commands, delayed by ``d``, and its angles ``yhat = q + offset``
-are compared with the measured ones ``y``. The free parameters ``p`` minimise
+are compared with the measured ones ``y``. The model is the project's one arm model
+(:meth:`artmuscle.model.arm.Arm.dynamics`, eq. 3.3 with the robot's frequency cap): the free
+parameters are put into an :class:`~artmuscle.model.arm.Arm` whose
+:attr:`~artmuscle.model.arm.Arm.imperfections` carry the delay, the offsets and the held joints,
+so the robot written from a fit simulates as the fit did. The free parameters ``p`` minimise
 
     sum_files sum_k |yhat_k(p) - y_k|^2
 
 by Levenberg-Marquardt (optimistix) with forward-mode JAX Jacobians, from several starting
 points at once (``vmap``), all files in one batched simulation (padded to a common length and
 masked). Joints not identified are held at a given angle (their velocity and acceleration are
-zero; the moving joints see the reduced mass matrix ``M_FF``).
+zero; the moving joints see the reduced mass matrix ``M_FF``, see
+:func:`artmuscle.model.chain.forward_dynamics`).
 
 The delayed command on interval ``k`` is the linear interpolation of the logged samples at
 ``t_k - d``: for a zero-order-hold command this equals the average of the delayed command over
@@ -42,10 +47,8 @@ from jaxtyping import Array
 from artmuscle.errors import InputError
 from artmuscle.identify.params import ParamSpec
 from artmuscle.io.logs import MotionLog
-from artmuscle.model import chain as chain_mod
-from artmuscle.model import joint as joint_mod
 from artmuscle.model.arm import Arm, rk4
-from artmuscle.model.valve import pressure_acceleration
+from artmuscle.model.valve import ValveParams
 
 
 @dataclass(frozen=True)
@@ -63,22 +66,6 @@ class Structure:
     specs: tuple[ParamSpec, ...]
     valve_law: str
     substeps: int
-
-
-class ModelParams(eqx.Module):
-    """The arm with the free parameters applied, plus the terms the arm does not carry.
-
-    Attributes:
-        arm: the modified :class:`~artmuscle.model.arm.Arm`.
-        valve_value: ``fv`` in m^3/s (volume law) or ``wn`` in rad/s (constant law).
-        delay_s: command delay, s.
-        offsets_rad: ``(n,)`` angle offsets, rad.
-    """
-
-    arm: Arm
-    valve_value: Array
-    delay_s: Array
-    offsets_rad: Array
 
 
 class FitData(eqx.Module):
@@ -124,16 +111,13 @@ def values_from_theta(structure: Structure, theta: Array) -> Array:
     return jnp.clip(start + scale * theta, lo, hi)
 
 
-def apply_parameters(base: Arm, structure: Structure, values: Array) -> ModelParams:
-    """Put the free parameter ``values`` ``(p,)`` (SI) into the base robot."""
+def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
+    """The base robot with the free parameter ``values`` ``(p,)`` (SI) put in: the model of
+    the experiment, its delay, angle offsets and held joints in ``imperfections``."""
     arm = base
-    if structure.valve_law == "constant":
-        cw = base.valve.constant_wn_rad_s
-        valve_value = jnp.asarray(cw if cw is not None else 10.0, dtype=float)
-    else:
-        valve_value = jnp.asarray(base.valve.flow_constant_cm3_s * 1.0e-6)
     delay = jnp.asarray(0.0)
     offsets = jnp.zeros(base.n_joints)
+    valve_value = None
     for i, s in enumerate(structure.specs):
         v = values[i]
         j = s.joint
@@ -160,47 +144,35 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> ModelPar
             valve_value = v
         elif s.kind == "delay_s":
             delay = v
-    return ModelParams(arm=arm, valve_value=valve_value, delay_s=delay, offsets_rad=offsets)
+    if valve_value is not None:
+        arm = eqx.tree_at(lambda a: a.valve, arm,
+                          _fitted_valve(base.valve, structure.valve_law, valve_value))
+    held = tuple(j for j in range(base.n_joints) if j not in structure.moving)
+    return arm.with_imperfections(command_delay_s=delay, angle_offset_rad=offsets,
+                                  held_joints=held)
 
 
-def _solve_small(a: Array, b: Array) -> Array:
-    """``a^-1 b`` for the reduced mass matrix: closed form up to 2 x 2 (cheap under jvp/vmap)."""
-    m = a.shape[0]
-    if m == 1:
-        return b / a[0, 0]
-    if m == 2:
-        det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-        return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
-    return jnp.linalg.solve(a, b)
+def _fitted_valve(base: ValveParams, valve_law: str, value: Array) -> ValveParams:
+    """The base valve with the fitted constant: ``fv`` (m^3/s) as ``flow_scale`` on the base's
+    ``flow_constant_cm3_s`` (volume law), or the constant ``wn`` (rad/s); cap kept."""
+    if valve_law == "constant":
+        return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=value,
+                           max_wn_rad_s=base.max_wn_rad_s, flow_scale=base.flow_scale)
+    return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=None,
+                       max_wn_rad_s=base.max_wn_rad_s,
+                       flow_scale=value / (base.flow_constant_cm3_s * 1.0e-6))
 
 
-def held_dynamics(mp: ModelParams, structure: Structure, held_q_rad: Array, x: Array,
+def held_dynamics(model: Arm, structure: Structure, held_q_rad: Array, x: Array,
                   pressure_des_pa: Array) -> Array:
-    """``dx/dt`` ``(6n,)`` of the arm with the non-moving joints held (eqs 3.24-3.25).
-
-    Held joints keep ``q = held_q_rad``, ``dq = ddq = 0``; the moving ones solve
-    ``M_FF ddq_F = T_F - fv dq_F - Tc tanh(dq_F/vc) - (C dq + G)_F``. The valve natural
-    frequency is ``2 pi fv / V(q)`` (3.3) or the constant ``wn``.
-    """
-    arm = mp.arm
-    n = arm.n_joints
-    mov = np.array(structure.moving)
-    is_moving = np.zeros(n, dtype=bool)
-    is_moving[mov] = True
-    q, dq, p, dp = arm.split_state(x)
-    q = jnp.where(is_moving, q, held_q_rad)
-    dq = jnp.where(is_moving, dq, 0.0)
-    tau = arm.muscle_torques(q, p) - joint_mod.friction_torque(dq, arm.joints)
-    rhs = tau - chain_mod.bias_forces(arm.chain, q, dq)
-    mass = chain_mod.mass_matrix(arm.chain, q)
-    ddq_f = _solve_small(mass[np.ix_(mov, mov)], rhs[mov])
-    ddq = jnp.zeros(n).at[mov].set(ddq_f)
-    if structure.valve_law == "constant":
-        wn = jnp.full(2 * n, mp.valve_value)
-    else:
-        wn = 2.0 * jnp.pi * mp.valve_value / arm.muscle_volumes(q)
-    ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
-    return jnp.concatenate([dq, ddq, dp, ddp])
+    """``dx/dt`` ``(6n,)`` of ``model`` with the joints not in ``structure.moving`` held at
+    ``held_q_rad`` (eqs 3.24-3.25): :meth:`Arm.dynamics` of the held arm. Held joints keep
+    ``q = held_q_rad``, ``dq = ddq = 0``; the moving ones see the reduced mass matrix."""
+    n = model.n_joints
+    is_moving = np.isin(np.arange(n), np.array(structure.moving, dtype=int))
+    held = tuple(int(j) for j in np.flatnonzero(~is_moving))
+    x = x.at[:n].set(jnp.where(is_moving, x[:n], held_q_rad))
+    return model.with_imperfections(held_joints=held).dynamics(0.0, x, pressure_des_pa)
 
 
 def delayed_commands(u_pa: Array, delay_s: Array, dt_s: Array) -> Array:
@@ -217,37 +189,35 @@ def delayed_commands(u_pa: Array, delay_s: Array, dt_s: Array) -> Array:
     return (1.0 - frac) * u_pa[i0i] + frac * u_pa[i1i]
 
 
-def simulate_file(mp: ModelParams, structure: Structure, q0_rad: Array, dq0_rad_s: Array,
+def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Array,
                   p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array) -> Array:
-    """Simulated measured angles ``(N, m)`` of the moving joints for one log (RK4)."""
-    arm = mp.arm
-    n = arm.n_joints
+    """Simulated measured angles ``(N, m)`` of the moving joints for one log (RK4 of
+    ``model.dynamics``; ``model`` from :func:`apply_parameters`, its held joints start, and
+    stay, at ``held_q_rad``)."""
+    n = model.n_joints
     mov = np.array(structure.moving)
     is_moving = np.isin(np.arange(n), mov)
-    q_init = jnp.where(is_moving, q0_rad - mp.offsets_rad, held_q_rad)
+    imp = model.imperfections
+    q_init = jnp.where(is_moving, q0_rad - imp.angle_offset_rad, held_q_rad)
     dq_init = jnp.where(is_moving, dq0_rad_s, 0.0)
     x0 = jnp.concatenate([q_init, dq_init, p0_pa, jnp.zeros(2 * n)])
-    ud = delayed_commands(u_pa, mp.delay_s, dt_s)
+    ud = delayed_commands(u_pa, imp.command_delay_s, dt_s)
     h = dt_s / structure.substeps
-
-    def f(t, x, u):
-        del t
-        return held_dynamics(mp, structure, held_q_rad, x, u)
 
     def body(x: Array, u: Array) -> tuple[Array, Array]:
         for _ in range(structure.substeps):
-            x = rk4(f, 0.0, x, u, h)
+            x = rk4(model.dynamics, 0.0, x, u, h)
         return x, x[:n]
 
     _, qs = jax.lax.scan(body, x0, ud[:-1])
     q_all = jnp.concatenate([x0[None, :n], qs], axis=0)
-    return q_all[:, mov] + mp.offsets_rad[mov]
+    return model.measured_angles(q_all)[:, mov]
 
 
 def simulate_outputs(base: Arm, structure: Structure, values: Array, data: FitData) -> Array:
     """Simulated angles ``(F, N, m)`` of every log for physical parameter ``values`` ``(p,)``."""
-    mp = apply_parameters(base, structure, values)
-    return jax.vmap(lambda q0, dq0, p0, hq, u, dt: simulate_file(mp, structure, q0, dq0, p0,
+    model = apply_parameters(base, structure, values)
+    return jax.vmap(lambda q0, dq0, p0, hq, u, dt: simulate_file(model, structure, q0, dq0, p0,
                                                                  hq, u, dt))(
         data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s)
 
@@ -485,7 +455,8 @@ class Identification:
         base: the starting robot.
         values: ``(p,)`` fitted values, SI (for every parameter, identifiable or not).
         start_values: ``(p,)`` the base robot's values.
-        model: the fitted :class:`ModelParams` (with every value applied).
+        model: the fitted :class:`~artmuscle.model.arm.Arm` (every value applied; delay,
+            offsets and held joints in its ``imperfections``).
         iterations: LM steps of the best start; ``start_costs`` / ``start_iterations`` per start.
         converged: whether the best start's solver reported success.
         identifiability: the sensitivity report.
@@ -497,7 +468,7 @@ class Identification:
     base: Arm
     values: np.ndarray
     start_values: np.ndarray
-    model: ModelParams
+    model: Arm
     iterations: int
     start_costs: np.ndarray
     start_iterations: np.ndarray

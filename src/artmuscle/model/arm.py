@@ -2,28 +2,38 @@
 
 State ``x = [q, dq, P, dP]`` of size ``nx = 6 n`` for ``n`` joints: joint angles (rad) and
 rates (rad/s), then the ``2n`` muscle pressures (Pa) and their rates (Pa/s), ordered per
-joint ``[P1_joint1, P2_joint1, P1_joint2, ...]`` (agonist first). The input is the vector of
+joint ``[P1_joint1, P2_joint1, P1_joint2, ...]`` (agonist first). An arm with braid
+hysteresis (:mod:`artmuscle.model.imperfections`) appends the ``2n`` Bouc-Wen states ``z``
+(``nx = 8 n``). The input is the vector of
 ``2n`` desired pressures ``Pdes`` (Pa) sent to the I/P converters; the task parametrisations
 (Case I / Case II) of :mod:`artmuscle.model.joint` map a task's controls to it.
 
     M(q) ddq + C(q, dq) dq + G(q) = T(q, P) - fv dq [- Tc tanh(dq/vc)]  (3.24, 5.1)
     ddP + 2 wn(V) dP + wn(V)^2 P = wn(V)^2 Pdes,  wn = 2 pi fv / V   (3.25, 3.2-3.3)
     Pmin <= Pdes <= Pmax                                              (3.26)
+
+:meth:`Arm.dynamics` is the one vector field of the project: simulation, iLQR, MPC, the
+mismatched plant and the identification all evaluate it; what the last two add (braid
+hysteresis, held joints, per-muscle valve factors, Coulomb friction, parameter errors) are
+the arm's own fields or its optional :attr:`Arm.imperfections`, off (``None``) by default.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike
 
 from artmuscle.model import chain as chain_mod
 from artmuscle.model import joint as joint_mod
 from artmuscle.model.chain import Chain
+from artmuscle.model.imperfections import Imperfections
 from artmuscle.model.joint import JointParams
 from artmuscle.model.muscle import volume
 from artmuscle.model.valve import ValveParams, natural_frequency, pressure_acceleration
@@ -40,6 +50,9 @@ class Arm(eqx.Module):
         pressure_min_pa, pressure_max_pa: command bounds (3.26), Pa.
         joint_names: one name per joint (static).
         name: the robot's name (static).
+        imperfections: optional elements of a real arm (braid hysteresis, held joints,
+            command delay, sensor offset; :mod:`artmuscle.model.imperfections`), ``None``:
+            the thesis model alone.
     """
 
     chain: Chain
@@ -50,6 +63,7 @@ class Arm(eqx.Module):
     pressure_max_pa: float = eqx.field(static=True)
     joint_names: tuple[str, ...] = eqx.field(static=True)
     name: str = eqx.field(static=True, default="arm")
+    imperfections: Imperfections | None = None
 
     # ------------------------------------------------------------------ sizes and layout
     @property
@@ -62,7 +76,20 @@ class Arm(eqx.Module):
 
     @property
     def nx(self) -> int:
-        return 6 * self.chain.n
+        """State size: ``6n``, ``8n`` with braid hysteresis."""
+        return 6 * self.chain.n + (0 if self._braid is None else 2 * self.chain.n)
+
+    @property
+    def _braid(self):
+        return None if self.imperfections is None else self.imperfections.braid
+
+    @property
+    def moving_joints(self) -> tuple[int, ...] | None:
+        """Indices of the joints free to move, ``None`` when none is held (static)."""
+        if self.imperfections is None or not self.imperfections.held_joints:
+            return None
+        held = set(self.imperfections.held_joints)
+        return tuple(i for i in range(self.n_joints) if i not in held)
 
     @property
     def pressure_bounds_pa(self) -> tuple[Array, Array]:
@@ -71,9 +98,13 @@ class Arm(eqx.Module):
                 jnp.full(self.n_muscles, self.pressure_max_pa))
 
     def split_state(self, x: Array) -> tuple[Array, Array, Array, Array]:
-        """``(q, dq, P, dP)`` views of a state ``(..., 6n)``."""
+        """``(q, dq, P, dP)`` views of a state ``(..., 6n)`` (or ``(..., 8n)``)."""
         n = self.n_joints
-        return x[..., :n], x[..., n:2 * n], x[..., 2 * n:4 * n], x[..., 4 * n:]
+        return x[..., :n], x[..., n:2 * n], x[..., 2 * n:4 * n], x[..., 4 * n:6 * n]
+
+    def braid_state(self, x: Array) -> Array | None:
+        """The Bouc-Wen states ``z`` ``(..., 2n)`` of a state, ``None`` without braid."""
+        return None if self._braid is None else x[..., 6 * self.n_joints:]
 
     def make_state(self, q: ArrayLike, dq: ArrayLike | None = None,
                    pressures_pa: ArrayLike | None = None,
@@ -89,6 +120,13 @@ class Arm(eqx.Module):
                  z2 if pressure_rates_pa_s is None else jnp.asarray(pressure_rates_pa_s,
                                                                     dtype=float).reshape(2 * n)]
         return jnp.concatenate(parts)
+
+    def with_imperfections(self, **changes: Any) -> Arm:
+        """A copy whose :attr:`imperfections` have ``changes`` (fields of
+        :class:`~artmuscle.model.imperfections.Imperfections`; the others kept)."""
+        imp = Imperfections() if self.imperfections is None else self.imperfections
+        return eqx.tree_at(lambda a: a.imperfections, self, dataclasses.replace(imp, **changes),
+                           is_leaf=lambda x: x is None)
 
     def with_load(self, load_kg: ArrayLike) -> Arm:
         """A copy with an end-effector point load of ``load_kg``."""
@@ -107,10 +145,35 @@ class Arm(eqx.Module):
         """Valve natural frequencies ``(2n,)`` at ``q``, rad/s (eq. 3.3)."""
         return natural_frequency(self.muscle_volumes(q), self.valve)
 
-    def muscle_torques(self, q: Array, pressures_pa: Array) -> Array:
-        """Muscle torques ``(n,)`` (eq. 3.19), N m, for pressures ``(2n,)``."""
+    def muscle_forces(self, q: Array, pressures_pa: Array, braid_z: Array | None = None
+                      ) -> Array:
+        """Pull of every muscle ``(2n,)``, N: Tondu's law (3.1), less the braid friction
+        when the arm has one and its states ``braid_z`` ``(2n,)`` are given."""
         pairs = pressures_pa.reshape(*pressures_pa.shape[:-1], -1, 2)
-        return joint_mod.muscle_torque(q, pairs[..., 0], pairs[..., 1], self.joints)
+        f1, f2 = joint_mod.muscle_forces(q, pairs[..., 0], pairs[..., 1], self.joints)
+        f = _interleave(f1, f2)
+        if braid_z is None or self._braid is None:
+            return f
+        return self._braid.forces(f, pressures_pa, braid_z)
+
+    def muscle_torques(self, q: Array, pressures_pa: Array, braid_z: Array | None = None
+                       ) -> Array:
+        """Muscle torques ``(n,)`` (eq. 3.19), N m, for pressures ``(2n,)``; with the braid
+        friction of states ``braid_z`` ``(2n,)`` when given."""
+        if braid_z is None or self._braid is None:
+            pairs = pressures_pa.reshape(*pressures_pa.shape[:-1], -1, 2)
+            return joint_mod.muscle_torque(q, pairs[..., 0], pairs[..., 1], self.joints)
+        f = self.muscle_forces(q, pressures_pa, braid_z)
+        f = f.reshape(*f.shape[:-1], -1, 2)
+        return joint_mod.moment_arm(q, self.joints) * (f[..., 0] - f[..., 1])
+
+    def contraction_rates(self, q: Array, dq: Array) -> Array:
+        """``deps/dt`` of every muscle ``(2n,)``, 1/s, ordered like the pressures."""
+        return _interleave(*joint_mod.contraction_rates(q, dq, self.joints))
+
+    def measured_angles(self, q: Array) -> Array:
+        """What the angle sensors read ``(..., n)``: ``q + offset`` (``q`` without offset)."""
+        return q if self.imperfections is None else q + self.imperfections.angle_offset_rad
 
     def stiffness(self, q: Array, pressures_pa: Array) -> Array:
         """Full-law joint stiffness ``-dT/dq`` ``(n,)``, N m/rad."""
@@ -134,15 +197,31 @@ class Arm(eqx.Module):
         """
         del t
         q, dq, p, dp = self.split_state(x)
-        ddq = self.joint_accelerations(q, dq, p)
+        z = self.braid_state(x)
+        dq = self._held_still(dq)
+        ddq = self.joint_accelerations(q, dq, p, z)
         ddp = pressure_acceleration(p, dp, pressure_des_pa, self.natural_frequencies(q))
-        return jnp.concatenate([dq, ddq, dp, ddp])
+        if z is None:
+            return jnp.concatenate([dq, ddq, dp, ddp])
+        dz = self._braid.rate(z, self.contraction_rates(q, dq))
+        return jnp.concatenate([dq, ddq, dp, ddp, dz])
 
-    def joint_accelerations(self, q: Array, dq: Array, pressures_pa: Array) -> Array:
-        """``ddq`` ``(n,)`` (eq. 3.24), rad/s^2: muscle torques less friction, through the
-        chain's forward dynamics."""
-        tau = self.muscle_torques(q, pressures_pa) - joint_mod.friction_torque(dq, self.joints)
-        return chain_mod.forward_dynamics(self.chain, q, dq, tau)
+    def joint_accelerations(self, q: Array, dq: Array, pressures_pa: Array,
+                            braid_z: Array | None = None) -> Array:
+        """``ddq`` ``(n,)`` (eq. 3.24), rad/s^2: muscle torques (less the braid friction of
+        ``braid_z``, if given) less joint friction, through the chain's forward dynamics
+        (held joints: zero rate and acceleration, the others on the reduced mass matrix)."""
+        dq = self._held_still(dq)
+        tau = (self.muscle_torques(q, pressures_pa, braid_z)
+               - joint_mod.friction_torque(dq, self.joints))
+        return chain_mod.forward_dynamics(self.chain, q, dq, tau, moving=self.moving_joints)
+
+    def _held_still(self, dq: Array) -> Array:
+        """``dq`` with the held joints' rates set to 0 (``dq`` itself when none is held)."""
+        moving = self.moving_joints
+        if moving is None:
+            return dq
+        return jnp.where(np.isin(np.arange(self.n_joints), moving), dq, 0.0)
 
     def dynamics_and_jacobians(self, t: ArrayLike, x: Array, pressure_des_pa: Array
                                ) -> tuple[Array, Array, Array]:
@@ -155,6 +234,10 @@ class Arm(eqx.Module):
         everything. Used by the iLQR linearisation (:class:`artmuscle.ocp.RK4Discretisation`).
         """
         del t
+        if self.imperfections is not None:  # the general case: forward mode through it all
+            (fx, fu), f = jacobians_and_value(lambda xx, uu: self.dynamics(0.0, xx, uu), x,
+                                              pressure_des_pa)
+            return f, fx, fu
         n = self.n_joints
         q, dq, p, dp = self.split_state(x)
 
@@ -191,6 +274,11 @@ class Arm(eqx.Module):
     def gravity_torque(self, q: Array) -> Array:
         """Torques ``(n,)`` that hold ``q`` against gravity (load included), N m."""
         return chain_mod.gravity_torque(self.chain, q)
+
+
+def _interleave(a: Array, b: Array) -> Array:
+    """``[a0, b0, a1, b1, ...]`` along the last axis (per-joint pairs to per-muscle order)."""
+    return jnp.stack([a, b], axis=-1).reshape(*a.shape[:-1], -1)
 
 
 def jacobians_and_value(fn: Callable[..., Array], *args: Array
@@ -282,8 +370,6 @@ def arm_summary(arm: Arm, samples: int = 201) -> dict:
     (over both muscles and the joint range), ``range_rad`` (joint limits). Plus ``nx``, ``nu``
     (Case II: one pressure per muscle) and ``mobile_mass_kg``.
     """
-    import numpy as np
-
     from artmuscle.model.muscle import eps_max, tondu_force
 
     jp = arm.joints

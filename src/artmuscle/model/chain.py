@@ -261,8 +261,14 @@ def gravity_torque(chain: Chain, q: Array) -> Array:
     return inverse_dynamics(chain, q, jnp.zeros_like(q), jnp.zeros_like(q), gravity=True)
 
 
-def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array) -> Array:
-    """Joint accelerations ``ddq = M^-1 (tau - C dq - G)`` ``(n,)``, rad/s^2."""
+def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array,
+                     moving: tuple[int, ...] | None = None) -> Array:
+    """Joint accelerations ``ddq = M^-1 (tau - C dq - G)`` ``(n,)``, rad/s^2.
+
+    ``moving`` (static indices, ``None``: all) frees only those joints, the others held still
+    (``ddq = 0`` there, their ``dq`` should be 0): the moving ones solve
+    ``M_FF ddq_F = (tau - C dq - G)_F`` with the reduced mass matrix ``M_FF``.
+    """
     if chain.plane is not None:
         pf = chain_planar.planar_frames(chain, q)
         bias = chain_planar.inverse_dynamics(chain, pf, dq, jnp.zeros_like(dq), gravity=True)
@@ -271,8 +277,18 @@ def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array) -> Array:
         f = frames(chain, q)
         bias = _inverse_dynamics(chain, f, dq, jnp.zeros_like(dq), gravity=True)
         m = _mass_matrix(chain, f)
-    # unrolled Cholesky for small chains (no LAPACK call per evaluation); LAPACK beyond
-    return solve_spd(m, tau - bias) if chain.n <= 3 else jnp.linalg.solve(m, tau - bias)
+    rhs = tau - bias
+    if moving is not None:
+        idx = np.asarray(moving, dtype=int)
+        ddq_moving = _solve_mass(m[np.ix_(idx, idx)], rhs[idx])
+        return jnp.zeros_like(rhs).at[idx].set(ddq_moving)
+    return _solve_mass(m, rhs)
+
+
+def _solve_mass(m: Array, b: Array) -> Array:
+    """``m^-1 b`` for a mass matrix: unrolled Cholesky for small chains (no LAPACK call per
+    evaluation), LAPACK beyond 3 joints."""
+    return solve_spd(m, b) if m.shape[0] <= 3 else jnp.linalg.solve(m, b)
 
 
 def mechanical_energy(chain: Chain, q: Array, dq: Array) -> Array:

@@ -97,6 +97,14 @@ def contractions(q_rad: ArrayLike, jp: JointParams) -> tuple[Array, Array]:
     return eps1, eps2
 
 
+def contraction_rates(q_rad: ArrayLike, dq_rad_s: ArrayLike, jp: JointParams
+                      ) -> tuple[Array, Array]:
+    """``(deps1/dt, deps2/dt) = (R(q) dq / l0_1, -R(q) dq / l0_2)`` (thesis 3.2.4), 1/s."""
+    r = moment_arm(q_rad, jp)
+    dq = jnp.asarray(dq_rad_s)
+    return r * dq / jp.agonist.rest_length_m, -r * dq / jp.antagonist.rest_length_m
+
+
 def muscle_forces(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike,
                   jp: JointParams) -> tuple[Array, Array]:
     """Forces ``(F1, F2)`` of agonist and antagonist, N, full Tondu law (3.1)."""

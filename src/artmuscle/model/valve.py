@@ -13,6 +13,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
 
+def _optional_array(value: ArrayLike | None) -> Array | None:
+    return None if value is None else jnp.asarray(value, dtype=float)
+
+
 class ValveParams(eqx.Module):
     """Parameters of the pressure dynamics (thesis eqs 3.2-3.3).
 
@@ -20,7 +24,8 @@ class ValveParams(eqx.Module):
         flow_constant_cm3_s: ``fv`` of eq. 3.3, cm^3/s: ``wn = 2 pi fv / V`` with V in cm^3.
             Default 380 cm^3/s [choice, MODEL.md section 2].
         constant_wn_rad_s: if given, a volume-independent natural frequency, rad/s (the thesis
-            allows it for small joint ranges); ``None`` uses eq. 3.3.
+            allows it for small joint ranges); ``None`` uses eq. 3.3. An array leaf when given
+            (the identification fits it).
         max_wn_rad_s: cap on eq. 3.3's natural frequency, rad/s [choice, default 100]. The
             converter has a bandwidth of its own (the thesis quotes up to 5 Hz at 75 cm^3), and
             near the braid's full stretch the volume tends to 0, where eq. 3.3 would diverge.
@@ -31,13 +36,17 @@ class ValveParams(eqx.Module):
     """
 
     flow_constant_cm3_s: float = eqx.field(static=True, default=380.0)
-    constant_wn_rad_s: float | None = eqx.field(static=True, default=None)
+    constant_wn_rad_s: Array | None = eqx.field(default=None, converter=_optional_array)
     max_wn_rad_s: float = eqx.field(static=True, default=100.0)
     flow_scale: Array = eqx.field(converter=jnp.asarray, default=1.0)
 
 
 def natural_frequency(volume_m3: ArrayLike, v: ValveParams) -> Array:
     """Natural frequency ``wn = 2 pi fv s / V`` (eq. 3.3), rad/s, V given in m^3.
+
+    The one place of eq. 3.3: the arm, the mismatched plant (its own ``fv`` per muscle as a
+    ``(2n,)`` ``flow_scale``) and the identification (a fitted ``fv`` as ``flow_scale``)
+    all evaluate it.
 
     ``s = v.flow_scale`` (1 unless adapted). Capped at ``v.max_wn_rad_s`` (smoothly
     differentiable away from the cap; the volume is floored before the division so gradients
@@ -48,8 +57,8 @@ def natural_frequency(volume_m3: ArrayLike, v: ValveParams) -> Array:
     if v.constant_wn_rad_s is not None:
         return jnp.full_like(volume_cm3, v.constant_wn_rad_s)
     fv = v.flow_constant_cm3_s * v.flow_scale
-    min_volume_cm3 = 2.0 * jnp.pi * fv / v.max_wn_rad_s
-    return 2.0 * jnp.pi * fv / jnp.maximum(volume_cm3, min_volume_cm3)
+    two_pi_fv = 2.0 * jnp.pi * fv
+    return two_pi_fv / jnp.maximum(volume_cm3, two_pi_fv / v.max_wn_rad_s)
 
 
 def pressure_acceleration(pressure_pa: ArrayLike, pressure_rate_pa_s: ArrayLike,

@@ -3,22 +3,19 @@
 The thesis ran its iLQR motions open loop and lost a quarter of the throw (2.3 m measured,
 3 m predicted, thesis 5.3.4), blaming hysteresis, dry friction and the valves. This module
 builds a plant that has those defects while every controller keeps the nominal model
-(:class:`~artmuscle.model.arm.Arm`). Its pieces, each configurable (:class:`MismatchConfig`):
+(:class:`~artmuscle.model.arm.Arm`). The plant's physics is that same model: its true arm is
+an ``Arm`` with perturbed parameters, Coulomb friction, its own valve factors
+(``valve.flow_scale``) and braid hysteresis (:mod:`artmuscle.model.imperfections`), and
+:func:`plant_dynamics` is that arm's :meth:`~artmuscle.model.arm.Arm.dynamics`. Its pieces,
+each configurable (:class:`MismatchConfig`):
 
 - **Parameter errors**: every array parameter of the arm (muscle ``l0, alpha0, k, r0`` per
   muscle, ``eps0`` per muscle, pulley radius, joint damping, link masses, centres of mass and
   inertias) is multiplied by ``1 + s e``, ``e`` a standard normal truncated at +-2.5, seeded.
 - **Braid hysteresis and dry friction** on the muscle force, a Bouc-Wen element per muscle
-  (Bouc 1967, Wen 1976; the McKibben use of Tondu & Lopez 2000 / Minh et al. 2010):
-
-      F_i = max(F_tondu(eps_i, P_i) - (F_dry + c_p P_i) z_i, 0)
-      dz_i/dt = (deps_i/dt / eps_y) [1 - |z_i|^nb (beta sgn(deps_i/dt z_i) + 1 - beta)]
-
-  ``z`` in [-1, 1] is the normalised friction state: it goes to +1 while the muscle
-  shortens (``eps`` grows), lowering the pull, and to -1 while it is stretched, raising it.
-  ``eps_y`` is the contraction over which the friction builds up (pre-sliding), ``F_dry``
-  the pressure-independent part and ``c_p`` (N/Pa) the part growing with the pressure (braid
-  threads pressed together). Under a slow pressure cycle ``F`` against ``eps`` is a loop.
+  (:class:`~artmuscle.model.imperfections.BraidFriction`, equations there):
+  ``F_i = max(F_tondu(eps_i, P_i) - (F_dry + c_p P_i) z_i, 0)`` with the friction state
+  ``z_i`` in [-1, 1]. Under a slow pressure cycle ``F`` against ``eps`` is a loop.
 - **Joint dry friction**: Coulomb torque ``Tc tanh(dq / vc)`` on every joint (MODEL.md 5).
 - **Valves**: a pure time delay of the command and a different flow constant ``fv`` of
   eq. 3.3 per muscle (``fv_plant = scale fv (1 + s e)``).
@@ -44,17 +41,15 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike
+from jaxtyping import Array
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from artmuscle.controller import Controller
 from artmuscle.errors import ConfigError, InputError
 from artmuscle.io.codec import quantise_command_pa
-from artmuscle.model import chain as chain_mod
 from artmuscle.model import joint as joint_mod
-from artmuscle.model.arm import Arm, rk4, static_equilibrium
-from artmuscle.model.muscle import tondu_force, volume
-from artmuscle.model.valve import pressure_acceleration
+from artmuscle.model.arm import Arm, static_equilibrium
+from artmuscle.model.imperfections import BraidFriction, hysteresis_rate
 from artmuscle.units import PA_PER_BAR
 
 __all__ = ["PRESETS", "MismatchConfig", "MismatchTrajectory", "MismatchedPlant",
@@ -172,30 +167,21 @@ class MismatchedPlant(eqx.Module):
     """One sample of the imperfect plant (array leaves: stack samples and ``vmap``).
 
     Attributes:
-        arm: the true arm (perturbed parameters, joint Coulomb friction set).
-        flow_constant_cm3_s: ``(2n,)`` the plant's ``fv`` of eq. 3.3 per muscle, cm^3/s.
-        hysteresis_dry_n: ``(2n,)`` Bouc-Wen ``F_dry``, N.
-        hysteresis_per_pa: ``(2n,)`` Bouc-Wen ``c_p``, N/Pa.
-        yield_contraction: ``(2n,)`` Bouc-Wen ``eps_y``.
+        arm: the true arm: perturbed parameters, joint Coulomb friction, the plant's ``fv``
+            per muscle as ``valve.flow_scale`` ``(2n,)``, Bouc-Wen braid friction and the
+            command delay in ``imperfections`` (its state is the plant state, ``8n``).
         angle_noise_std_rad, angle_quantum_rad, velocity_noise_std_rad_s,
         pressure_noise_std_pa: sensor model (scalars).
-        bouc_wen_beta, bouc_wen_exponent: Bouc-Wen shape (static).
-        delay_steps: command delay in sensor periods (static).
+        delay_steps: command delay in sensor periods (static; the closed loop's buffer).
         quantise_commands: 16-bit command words (static).
         dt_s: sensor period = integration step, s (static).
     """
 
     arm: Arm
-    flow_constant_cm3_s: Array
-    hysteresis_dry_n: Array
-    hysteresis_per_pa: Array
-    yield_contraction: Array
     angle_noise_std_rad: Array
     angle_quantum_rad: Array
     velocity_noise_std_rad_s: Array
     pressure_noise_std_pa: Array
-    bouc_wen_beta: float = eqx.field(static=True, default=0.5)
-    bouc_wen_exponent: float = eqx.field(static=True, default=1.0)
     delay_steps: int = eqx.field(static=True, default=0)
     quantise_commands: bool = eqx.field(static=True, default=False)
     dt_s: float = eqx.field(static=True, default=1e-3)
@@ -205,6 +191,39 @@ class MismatchedPlant(eqx.Module):
         """Plant state size ``8n``."""
         return 8 * self.arm.n_joints
 
+    @property
+    def braid(self) -> BraidFriction:
+        """The true arm's Bouc-Wen braid friction."""
+        return self.arm.imperfections.braid
+
+    @property
+    def flow_constant_cm3_s(self) -> Array:
+        """``(2n,)`` the plant's ``fv`` of eq. 3.3 per muscle, cm^3/s."""
+        return self.arm.valve.flow_constant_cm3_s * self.arm.valve.flow_scale
+
+    @property
+    def hysteresis_dry_n(self) -> Array:
+        """``(2n,)`` Bouc-Wen ``F_dry``, N."""
+        return self.braid.dry_force_n
+
+    @property
+    def hysteresis_per_pa(self) -> Array:
+        """``(2n,)`` Bouc-Wen ``c_p``, N/Pa."""
+        return self.braid.force_per_pa
+
+    @property
+    def yield_contraction(self) -> Array:
+        """``(2n,)`` Bouc-Wen ``eps_y``."""
+        return self.braid.yield_contraction
+
+    @property
+    def bouc_wen_beta(self) -> float:
+        return self.braid.beta
+
+    @property
+    def bouc_wen_exponent(self) -> float:
+        return self.braid.exponent
+
 
 def _truncated_normal(key: Array, shape: tuple[int, ...]) -> Array:
     return jax.random.truncated_normal(key, -2.5, 2.5, shape)
@@ -213,10 +232,11 @@ def _truncated_normal(key: Array, shape: tuple[int, ...]) -> Array:
 def _perturb_arm(arm: Arm, rel_std: float, key: Array) -> Arm:
     """Multiply every floating array leaf of ``arm.joints`` and ``arm.chain`` (except the
     geometry of the joint axes/offsets and gravity) by ``1 + rel_std e``, per element.
-    (The valve's ``flow_scale`` is kept: the plant's own ``fv`` is drawn in ``_build``.)"""
+    (The valve's ``flow_scale`` and constant ``wn`` are kept: the plant's own ``fv`` is drawn
+    in ``_build``.)"""
     keep = {"joint_axes", "joint_offsets_m", "gravity_m_s2", "ee_offset_m",
             "coulomb_velocity_rad_s", "pulley_radius_slope_m_rad", "load_mass_kg",
-            "flow_scale"}
+            "flow_scale", "constant_wn_rad_s"}
     leaves_paths = jax.tree_util.tree_flatten_with_path(eqx.filter(arm, eqx.is_array))[0]
     keys = jax.random.split(key, max(len(leaves_paths), 1))
     new = []
@@ -247,25 +267,26 @@ def _build(arm: Arm, cfg: MismatchConfig, key: Array, random: bool) -> Mismatche
 
     true_arm = _perturb_arm(arm, s, k_arm) if s > 0 else arm
     tc = cfg.joint_dry_friction_nm * spread(k_c, (arm.n_joints,))
-    true_arm = eqx.tree_at(lambda a: (a.joints.coulomb_friction_nm,
-                                      a.joints.coulomb_velocity_rad_s), true_arm,
-                           (tc, jnp.full(arm.n_joints, cfg.coulomb_velocity_rad_s)))
-    fv = (arm.valve.flow_constant_cm3_s * arm.valve.flow_scale * cfg.valve_flow_scale
-          * spread(k_fv, (m,)))
+    flow_scale = arm.valve.flow_scale * cfg.valve_flow_scale * spread(k_fv, (m,))
     h = spread(k_h, (m,))
     dt = 1.0 / cfg.sensor_rate_hz
+    delay_steps = round(cfg.valve_delay_s / dt)
+    braid = BraidFriction(dry_force_n=cfg.hysteresis_dry_force_n * h,
+                          force_per_pa=cfg.hysteresis_force_per_bar_n / PA_PER_BAR * h,
+                          yield_contraction=jnp.full(m, cfg.hysteresis_yield_contraction),
+                          beta=float(cfg.bouc_wen_beta), exponent=float(cfg.bouc_wen_exponent))
+    true_arm = eqx.tree_at(
+        lambda a: (a.joints.coulomb_friction_nm, a.joints.coulomb_velocity_rad_s,
+                   a.valve.flow_scale), true_arm,
+        (tc, jnp.full(arm.n_joints, cfg.coulomb_velocity_rad_s), flow_scale))
+    true_arm = true_arm.with_imperfections(braid=braid, command_delay_s=delay_steps * dt)
     return MismatchedPlant(
-        arm=true_arm, flow_constant_cm3_s=fv,
-        hysteresis_dry_n=cfg.hysteresis_dry_force_n * h,
-        hysteresis_per_pa=cfg.hysteresis_force_per_bar_n / PA_PER_BAR * h,
-        yield_contraction=jnp.full(m, cfg.hysteresis_yield_contraction),
+        arm=true_arm,
         angle_noise_std_rad=jnp.asarray(math.radians(cfg.angle_noise_std_deg)),
         angle_quantum_rad=jnp.asarray(math.radians(cfg.angle_quantum_deg)),
         velocity_noise_std_rad_s=jnp.asarray(math.radians(cfg.velocity_noise_std_deg_s)),
         pressure_noise_std_pa=jnp.asarray(cfg.pressure_noise_std_bar * PA_PER_BAR),
-        bouc_wen_beta=float(cfg.bouc_wen_beta), bouc_wen_exponent=float(cfg.bouc_wen_exponent),
-        delay_steps=round(cfg.valve_delay_s / dt), quantise_commands=cfg.command_quantisation,
-        dt_s=dt)
+        delay_steps=delay_steps, quantise_commands=cfg.command_quantisation, dt_s=dt)
 
 
 def sample_plants(arm: Arm, config: MismatchConfig, n_samples: int, seed: int = 0
@@ -287,81 +308,30 @@ def sample_plants(arm: Arm, config: MismatchConfig, n_samples: int, seed: int = 
 # ----------------------------------------------------------------------------- physics
 
 
-def _contraction_rates(q: Array, dq: Array, arm: Arm) -> tuple[Array, Array]:
-    """``deps1/dt = R(q) dq / l0_1``, ``deps2/dt = -R(q) dq / l0_2`` (thesis 3.2.4), 1/s."""
-    r = joint_mod.moment_arm(q, arm.joints)
-    return (r * dq / arm.joints.agonist.rest_length_m,
-            -r * dq / arm.joints.antagonist.rest_length_m)
-
-
-def _interleave(a: Array, b: Array) -> Array:
-    return jnp.stack([a, b], axis=-1).reshape(*a.shape[:-1], -1)
-
-
-def hysteresis_rate(z: ArrayLike, eps_rate: ArrayLike, yield_contraction: ArrayLike,
-                    beta: float = 0.5, exponent: float = 1.0) -> Array:
-    """Bouc-Wen rate of the normalised friction state (module docstring), 1/s.
-
-    ``dz/dt = (deps/dt / eps_y) [1 - |z|^nb (beta sgn(deps/dt z) + 1 - beta)]``: with
-    ``beta + gamma = 1`` the state saturates at ``z = sgn(deps/dt)``.
-    """
-    z = jnp.asarray(z)
-    de = jnp.asarray(eps_rate)
-    shape = beta * jnp.sign(de * z) + (1.0 - beta)
-    return de / yield_contraction * (1.0 - jnp.abs(z) ** exponent * shape)
-
-
 def muscle_forces(plant: MismatchedPlant, q: Array, pressures_pa: Array, z: Array) -> Array:
-    """Pull of every muscle ``(2n,)`` with braid friction (module docstring), N.
+    """Pull of every muscle ``(2n,)`` with braid friction (the true arm's), N.
 
     ``F = max(F_tondu(eps, P) - (F_dry + c_p P) z, 0)``; ``z = 0`` gives Tondu's law (3.1).
     """
-    arm = plant.arm
-    eps1, eps2 = joint_mod.contractions(q, arm.joints)
-    pairs = pressures_pa.reshape(*pressures_pa.shape[:-1], -1, 2)
-    f_t = _interleave(tondu_force(eps1, pairs[..., 0], arm.joints.agonist),
-                      tondu_force(eps2, pairs[..., 1], arm.joints.antagonist))
-    friction = (plant.hysteresis_dry_n + plant.hysteresis_per_pa
-                * jnp.maximum(pressures_pa, 0.0)) * z
-    return jnp.maximum(f_t - friction, 0.0)
+    return plant.arm.muscle_forces(q, pressures_pa, z)
 
 
 def contractions(plant: MismatchedPlant, q: Array) -> Array:
     """Contraction of every muscle ``(2n,)``, ordered like the pressures."""
     eps1, eps2 = joint_mod.contractions(q, plant.arm.joints)
-    return _interleave(eps1, eps2)
+    return jnp.stack([eps1, eps2], axis=-1).reshape(*eps1.shape[:-1], -1)
 
 
 def plant_dynamics(plant: MismatchedPlant, xp: Array, pressure_des_pa: Array) -> Array:
-    """``dxp/dt`` ``(8n,)`` of the imperfect plant for the desired pressures reaching the valves.
-
-    Eqs. 3.24-3.25 with the Bouc-Wen braid force, joint Coulomb friction and the plant's own
-    ``fv`` per muscle (``wn = 2 pi fv / V``, capped at the valve's ``max_wn_rad_s``).
-    """
-    arm = plant.arm
-    n = arm.n_joints
-    q, dq, p, dp = xp[:n], xp[n:2 * n], xp[2 * n:4 * n], xp[4 * n:6 * n]
-    z = xp[6 * n:]
-    f = muscle_forces(plant, q, p, z).reshape(n, 2)
-    tau = (joint_mod.moment_arm(q, arm.joints) * (f[:, 0] - f[:, 1])
-           - joint_mod.friction_torque(dq, arm.joints))
-    ddq = chain_mod.forward_dynamics(arm.chain, q, dq, tau)
-    eps1, eps2 = joint_mod.contractions(q, arm.joints)
-    vol_cm3 = 1e6 * _interleave(volume(eps1, arm.joints.agonist),
-                                volume(eps2, arm.joints.antagonist))
-    fv = plant.flow_constant_cm3_s
-    wn = 2.0 * jnp.pi * fv / jnp.maximum(vol_cm3, 2.0 * jnp.pi * fv / arm.valve.max_wn_rad_s)
-    ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
-    de1, de2 = _contraction_rates(q, dq, arm)
-    dz = hysteresis_rate(z, _interleave(de1, de2), plant.yield_contraction,
-                         plant.bouc_wen_beta, plant.bouc_wen_exponent)
-    return jnp.concatenate([dq, ddq, dp, ddp, dz])
+    """``dxp/dt`` ``(8n,)`` of the imperfect plant for the desired pressures reaching the valves:
+    the true arm's :meth:`~artmuscle.model.arm.Arm.dynamics` (eqs 3.24-3.25 with its braid
+    friction, Coulomb friction and its own ``fv`` per muscle)."""
+    return plant.arm.dynamics(0.0, xp, pressure_des_pa)
 
 
 def plant_step(plant: MismatchedPlant, xp: Array, pressure_des_pa: Array) -> Array:
     """One RK4 step of length ``plant.dt_s`` with the valve command held."""
-    return rk4(lambda t, x, u: plant_dynamics(plant, x, u), 0.0, xp, pressure_des_pa,
-               plant.dt_s)
+    return plant.arm.step(xp, pressure_des_pa, plant.dt_s)
 
 
 def plant_initial_state(plant: MismatchedPlant, x0: Array) -> Array:

@@ -1,0 +1,89 @@
+"""What a real arm adds to the thesis model, each part off by default (:attr:`Arm.imperfections`).
+
+The mismatched plant (:mod:`artmuscle.robustness.mismatch`) and the identification
+(:mod:`artmuscle.identify.fit`) evaluate the arm's own dynamics with these switched on; an
+arm without them (``Arm.imperfections is None``, every robot built from a TOML file) runs the
+thesis equations and nothing else. Joint Coulomb friction, per-muscle valve factors and
+parameter errors need no element here: they are the arm's own fields
+(``joints.coulomb_friction_nm``, ``valve.flow_scale``, every array leaf).
+
+- **Braid hysteresis and dry friction** on the muscle force, a Bouc-Wen element per muscle
+  (Bouc 1967, Wen 1976; the McKibben use of Tondu & Lopez 2000 / Minh et al. 2010):
+
+      F_i = max(F_tondu(eps_i, P_i) - (F_dry + c_p P_i) z_i, 0)
+      dz_i/dt = (deps_i/dt / eps_y) [1 - |z_i|^nb (beta sgn(deps_i/dt z_i) + 1 - beta)]
+
+  ``z`` in [-1, 1] is the normalised friction state (``2n`` more state entries after
+  ``[q, dq, P, dP]``): it goes to +1 while the muscle shortens (``eps`` grows), lowering the
+  pull, and to -1 while it is stretched, raising it. ``eps_y`` is the contraction over which
+  the friction builds up (pre-sliding), ``F_dry`` the pressure-independent part and ``c_p``
+  (N/Pa) the part growing with the pressure (braid threads pressed together).
+- **Held joints**: joints clamped still (rate and acceleration zero); the others see the
+  reduced mass matrix (:func:`artmuscle.model.chain.forward_dynamics`).
+- **Command delay** and **angle-sensor offset**: the input and output maps of a recorded
+  experiment (``Pdes(t - d)`` reaches the valves, ``q_measured = q + offset``). The dynamics
+  do not read them; whoever feeds the commands and reads the angles applies them
+  (:meth:`Arm.measured_angles`, the identification's delayed commands).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike
+
+
+def hysteresis_rate(z: ArrayLike, eps_rate: ArrayLike, yield_contraction: ArrayLike,
+                    beta: float = 0.5, exponent: float = 1.0) -> Array:
+    """Bouc-Wen rate of the normalised friction state (module docstring), 1/s.
+
+    ``dz/dt = (deps/dt / eps_y) [1 - |z|^nb (beta sgn(deps/dt z) + 1 - beta)]``: with
+    ``beta + gamma = 1`` the state saturates at ``z = sgn(deps/dt)``.
+    """
+    z = jnp.asarray(z)
+    de = jnp.asarray(eps_rate)
+    shape = beta * jnp.sign(de * z) + (1.0 - beta)
+    return de / yield_contraction * (1.0 - jnp.abs(z) ** exponent * shape)
+
+
+class BraidFriction(eqx.Module):
+    """Bouc-Wen braid friction of every muscle (module docstring); arrays ``(2n,)``, ordered
+    like the pressures.
+
+    Attributes:
+        dry_force_n: ``F_dry``, N.
+        force_per_pa: ``c_p``, N/Pa.
+        yield_contraction: ``eps_y`` (dimensionless).
+        beta, exponent: Bouc-Wen shape ``beta`` (``gamma = 1 - beta``) and ``nb`` (static).
+    """
+
+    dry_force_n: Array
+    force_per_pa: Array
+    yield_contraction: Array
+    beta: float = eqx.field(static=True, default=0.5)
+    exponent: float = eqx.field(static=True, default=1.0)
+
+    def forces(self, tondu_force_n: Array, pressures_pa: Array, z: Array) -> Array:
+        """``max(F_tondu - (F_dry + c_p P) z, 0)`` ``(2n,)``, N (``P`` floored at 0)."""
+        friction = (self.dry_force_n + self.force_per_pa * jnp.maximum(pressures_pa, 0.0)) * z
+        return jnp.maximum(tondu_force_n - friction, 0.0)
+
+    def rate(self, z: Array, eps_rate: Array) -> Array:
+        """``dz/dt`` ``(2n,)``, 1/s, for the contraction rates ``(2n,)``, 1/s."""
+        return hysteresis_rate(z, eps_rate, self.yield_contraction, self.beta, self.exponent)
+
+
+class Imperfections(eqx.Module):
+    """The optional elements of :class:`~artmuscle.model.arm.Arm` (module docstring).
+
+    Attributes:
+        braid: Bouc-Wen braid friction, or ``None`` (then no ``z`` state).
+        command_delay_s: ``()`` pure delay of the commands, s (applied by the caller).
+        angle_offset_rad: ``()`` or ``(n,)`` sensor offsets, rad: ``q_measured = q + offset``.
+        held_joints: indices of the joints held still (static).
+    """
+
+    braid: BraidFriction | None = None
+    command_delay_s: Array = eqx.field(converter=jnp.asarray, default=0.0)
+    angle_offset_rad: Array = eqx.field(converter=jnp.asarray, default=0.0)
+    held_joints: tuple[int, ...] = eqx.field(static=True, default=())
