@@ -2,6 +2,8 @@
 
 - :mod:`~artmuscle.io.logs`: CSV logs (native or mapped), units, windows, resampling.
 - :mod:`~artmuscle.identify.params`: free parameters by name, bounds and scaling.
+- :mod:`~artmuscle.identify.model`: the free parameters in the arm model, the logs as arrays,
+  the batched simulation.
 - :mod:`~artmuscle.identify.fit`: simulation-error fit (Levenberg-Marquardt, several starts,
   files batched), fit percent, RMS error, identifiability.
 - :mod:`~artmuscle.identify.report`: overlay plots (thesis Fig 5.3), the fitted robot as TOML,

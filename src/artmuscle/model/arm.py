@@ -33,7 +33,7 @@ from jaxtyping import Array, ArrayLike
 from artmuscle.model import chain as chain_mod
 from artmuscle.model import joint as joint_mod
 from artmuscle.model.chain import Chain
-from artmuscle.model.imperfections import Imperfections
+from artmuscle.model.imperfections import BraidFriction, Imperfections
 from artmuscle.model.joint import JointParams
 from artmuscle.model.muscle import volume
 from artmuscle.model.valve import ValveParams, natural_frequency, pressure_acceleration
@@ -80,7 +80,7 @@ class Arm(eqx.Module):
         return 6 * self.chain.n + (0 if self._braid is None else 2 * self.chain.n)
 
     @property
-    def _braid(self):
+    def _braid(self) -> BraidFriction | None:
         return None if self.imperfections is None else self.imperfections.braid
 
     @property

@@ -1,0 +1,280 @@
+"""The identification's model and data: free parameters into the arm, logs into arrays, and
+the batched simulation of every log (thesis 5.1).
+
+The model is the project's one arm model (:meth:`artmuscle.model.arm.Arm.dynamics`, eq. 3.3
+with the robot's frequency cap): :func:`apply_parameters` puts the free parameters into the
+base :class:`~artmuscle.model.arm.Arm`, whose
+:attr:`~artmuscle.model.arm.Arm.imperfections` carry the delay, the angle offsets and the held
+joints, so the robot written from a fit simulates as the fit did. Joints not identified are
+held (rate and acceleration zero; the moving joints see the reduced mass matrix ``M_FF``,
+:func:`artmuscle.model.chain.forward_dynamics`).
+
+The delayed command on interval ``k`` is the linear interpolation of the logged samples at
+``t_k - d``: for a zero-order-hold command this equals the average of the delayed command over
+the interval, exact when ``d`` is a multiple of the sampling period, and differentiable in ``d``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from artmuscle.errors import InputError
+from artmuscle.identify.params import ParamSpec
+from artmuscle.io.logs import MotionLog
+from artmuscle.model.arm import Arm, rk4
+from artmuscle.model.valve import ValveParams
+
+
+@dataclass(frozen=True)
+class Structure:
+    """Static description of an identification problem (hashable).
+
+    Attributes:
+        moving: indices of the identified joints.
+        specs: the free parameters.
+        valve_law: ``"volume"`` (``wn = 2 pi fv / V``, 3.3) or ``"constant"`` ``wn``.
+        substeps: RK4 steps per log sample.
+    """
+
+    moving: tuple[int, ...]
+    specs: tuple[ParamSpec, ...]
+    valve_law: str
+    substeps: int
+
+
+class FitData(eqx.Module):
+    """Logs stacked for a batched simulation (``F`` files padded to ``N`` samples).
+
+    Attributes:
+        q0_rad, dq0_rad_s: ``(F, n)`` measured initial angles and rates.
+        p0_pa: ``(F, 2n)`` initial pressures.
+        held_q_rad: ``(F, n)`` angles of the held joints.
+        u_pa: ``(F, N, 2n)`` logged commands (padded with the last one).
+        y_rad: ``(F, N, m)`` measured angles of the ``m`` moving joints.
+        mask: ``(F, N)`` 1 on real samples, 0 on padding.
+        dt_s: ``(F,)`` sampling periods.
+    """
+
+    q0_rad: Array
+    dq0_rad_s: Array
+    p0_pa: Array
+    held_q_rad: Array
+    u_pa: Array
+    y_rad: Array
+    mask: Array
+    dt_s: Array
+
+
+def default_valve_law(arm: Arm, specs: Sequence[ParamSpec]) -> str:
+    """``"constant"`` if a constant ``wn`` is fitted or the base has one, else ``"volume"``."""
+    kinds = {s.kind for s in specs}
+    if "valve.constant_wn_rad_s" in kinds:
+        return "constant"
+    if "valve.flow_constant_m3_s" in kinds:
+        return "volume"
+    return "constant" if arm.valve.constant_wn_rad_s is not None else "volume"
+
+
+def values_from_theta(structure: Structure, theta: Array) -> Array:
+    """Physical values ``clip(start + scale theta, lower, upper)`` ``(p,)``, SI."""
+    specs = structure.specs
+    start = jnp.array([s.start for s in specs])
+    scale = jnp.array([s.scale for s in specs])
+    lo = jnp.array([s.lower for s in specs])
+    hi = jnp.array([s.upper for s in specs])
+    return jnp.clip(start + scale * theta, lo, hi)
+
+
+def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
+    """The base robot with the free parameter ``values`` ``(p,)`` (SI) put in: the model of
+    the experiment, its delay, angle offsets and held joints in ``imperfections``."""
+    arm = base
+    delay = jnp.asarray(0.0)
+    offsets = jnp.zeros(base.n_joints)
+    valve_value = None
+    for i, s in enumerate(structure.specs):
+        v = values[i]
+        j = s.joint
+        if s.kind in ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
+                      "eps0_antagonist"):
+            arm = eqx.tree_at(lambda a, k=s.kind: getattr(a.joints, k), arm,
+                              getattr(arm.joints, s.kind).at[j].set(v))
+        elif s.kind in ("k", "k_agonist", "k_antagonist"):
+            if s.kind != "k_antagonist":
+                arm = eqx.tree_at(lambda a: a.joints.agonist.k, arm,
+                                  arm.joints.agonist.k.at[j].set(v))
+            if s.kind != "k_agonist":
+                arm = eqx.tree_at(lambda a: a.joints.antagonist.k, arm,
+                                  arm.joints.antagonist.k.at[j].set(v))
+        elif s.kind == "inertia_scale":
+            arm = eqx.tree_at(lambda a: a.chain.link_inertia_kg_m2, arm,
+                              arm.chain.link_inertia_kg_m2.at[j].multiply(v))
+        elif s.kind == "com_scale":
+            arm = eqx.tree_at(lambda a: a.chain.link_com_m, arm,
+                              arm.chain.link_com_m.at[j].multiply(v))
+        elif s.kind == "angle_offset_rad":
+            offsets = offsets.at[j].set(v)
+        elif s.kind in ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s"):
+            valve_value = v
+        elif s.kind == "delay_s":
+            delay = v
+    if valve_value is not None:
+        arm = eqx.tree_at(lambda a: a.valve, arm,
+                          _fitted_valve(base.valve, structure.valve_law, valve_value))
+    held = tuple(j for j in range(base.n_joints) if j not in structure.moving)
+    return arm.with_imperfections(command_delay_s=delay, angle_offset_rad=offsets,
+                                  held_joints=held)
+
+
+def _fitted_valve(base: ValveParams, valve_law: str, value: Array) -> ValveParams:
+    """The base valve with the fitted constant: ``fv`` (m^3/s) as ``flow_scale`` on the base's
+    ``flow_constant_cm3_s`` (volume law), or the constant ``wn`` (rad/s); cap kept."""
+    if valve_law == "constant":
+        return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=value,
+                           max_wn_rad_s=base.max_wn_rad_s, flow_scale=base.flow_scale)
+    return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=None,
+                       max_wn_rad_s=base.max_wn_rad_s,
+                       flow_scale=value / (base.flow_constant_cm3_s * 1.0e-6))
+
+
+def held_dynamics(model: Arm, structure: Structure, held_q_rad: Array, x: Array,
+                  pressure_des_pa: Array) -> Array:
+    """``dx/dt`` ``(6n,)`` of ``model`` with the joints not in ``structure.moving`` held at
+    ``held_q_rad`` (eqs 3.24-3.25): :meth:`Arm.dynamics` of the held arm. Held joints keep
+    ``q = held_q_rad``, ``dq = ddq = 0``; the moving ones see the reduced mass matrix."""
+    n = model.n_joints
+    is_moving = np.isin(np.arange(n), np.array(structure.moving, dtype=int))
+    held = tuple(int(j) for j in np.flatnonzero(~is_moving))
+    x = x.at[:n].set(jnp.where(is_moving, x[:n], held_q_rad))
+    return model.with_imperfections(held_joints=held).dynamics(0.0, x, pressure_des_pa)
+
+
+def delayed_commands(u_pa: Array, delay_s: Array, dt_s: Array) -> Array:
+    """Commands ``(N, 2n)`` delayed by ``delay_s``: linear interpolation at ``t_k - d``.
+
+    Before the first sample the first command is held.
+    """
+    n = u_pa.shape[0]
+    s = jnp.arange(n) - delay_s / dt_s
+    i0 = jnp.floor(s)
+    frac = (s - i0)[:, None]
+    i0i = jnp.clip(i0.astype(int), 0, n - 1)
+    i1i = jnp.clip(i0.astype(int) + 1, 0, n - 1)
+    return (1.0 - frac) * u_pa[i0i] + frac * u_pa[i1i]
+
+
+def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Array,
+                  p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array) -> Array:
+    """Simulated measured angles ``(N, m)`` of the moving joints for one log (RK4 of
+    ``model.dynamics``; ``model`` from :func:`apply_parameters`, its held joints start, and
+    stay, at ``held_q_rad``)."""
+    n = model.n_joints
+    mov = np.array(structure.moving)
+    is_moving = np.isin(np.arange(n), mov)
+    imp = model.imperfections
+    q_init = jnp.where(is_moving, q0_rad - imp.angle_offset_rad, held_q_rad)
+    dq_init = jnp.where(is_moving, dq0_rad_s, 0.0)
+    x0 = jnp.concatenate([q_init, dq_init, p0_pa, jnp.zeros(2 * n)])
+    ud = delayed_commands(u_pa, imp.command_delay_s, dt_s)
+    h = dt_s / structure.substeps
+
+    def body(x: Array, u: Array) -> tuple[Array, Array]:
+        for _ in range(structure.substeps):
+            x = rk4(model.dynamics, 0.0, x, u, h)
+        return x, x[:n]
+
+    _, qs = jax.lax.scan(body, x0, ud[:-1])
+    q_all = jnp.concatenate([x0[None, :n], qs], axis=0)
+    return model.measured_angles(q_all)[:, mov]
+
+
+def simulate_outputs(base: Arm, structure: Structure, values: Array, data: FitData) -> Array:
+    """Simulated angles ``(F, N, m)`` of every log for physical parameter ``values`` ``(p,)``."""
+    model = apply_parameters(base, structure, values)
+    return jax.vmap(lambda q0, dq0, p0, hq, u, dt: simulate_file(model, structure, q0, dq0, p0,
+                                                                 hq, u, dt))(
+        data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s)
+
+
+
+# ----------------------------------------------------------------------------- data
+def _initial_rate(log: MotionLog, i: int) -> float:
+    """Measured rate at the first sample, or the slope of a line through the first 5 angles."""
+    dq = log.dq_rad_s[0, i]
+    if np.isfinite(dq):
+        return float(dq)
+    k = min(5, log.n_samples)
+    t = log.t_s[:k] - log.t_s[0]
+    return float(np.polyfit(t, log.q_rad[:k, i], 1)[0])
+
+
+def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
+                 hold_rad: dict[int, float] | None = None) -> FitData:
+    """Stack logs into a :class:`FitData`, checking the signals the fit needs.
+
+    Args:
+        arm: the robot (sizes, names).
+        logs: resampled logs.
+        moving: identified joints (their angles and both of their muscles' commands are
+            required).
+        hold_rad: ``{joint index: angle}`` for held joints; a held joint without one is held
+            at the mean of its logged angle.
+
+    Raises:
+        InputError: a required signal is missing.
+    """
+    n = arm.n_joints
+    names = arm.joint_names
+    hold_rad = hold_rad or {}
+    n_max = max(log.n_samples for log in logs)
+    rows = []
+    for log in logs:
+        for i in moving:
+            if not np.all(np.isfinite(log.q_rad[:, i])):
+                raise InputError(f"log {log.label!r}: no angle of joint {names[i]!r} (signal "
+                                 f"q{i + 1}_rad); map it with --map q{i + 1}_rad=COLUMN")
+            for j in (2 * i, 2 * i + 1):
+                if not np.all(np.isfinite(log.pdes_pa[:, j])):
+                    raise InputError(
+                        f"log {log.label!r}: no command of muscle {j + 1} ("
+                        f"{'agonist' if j % 2 == 0 else 'antagonist'} of {names[i]!r}, signal "
+                        f"pdes{j + 1}_bar); map it with --map pdes{j + 1}_bar=COLUMN")
+        held = np.zeros(n)
+        for i in range(n):
+            if i in moving:
+                continue
+            if i in hold_rad:
+                held[i] = hold_rad[i]
+            elif np.all(np.isfinite(log.q_rad[:, i])):
+                held[i] = float(np.mean(log.q_rad[:, i]))
+            else:
+                raise InputError(f"log {log.label!r}: joint {names[i]!r} is held but the log "
+                                 f"has no angle for it; give --hold {names[i]}=ANGLE_RAD")
+        u = np.nan_to_num(log.pdes_pa, nan=0.0)
+        p0 = np.where(np.isfinite(log.p_pa[0]), log.p_pa[0], u[0])
+        q0 = np.where(np.isfinite(log.q_rad[0]), log.q_rad[0], held)
+        dq0 = np.array([_initial_rate(log, i) if i in moving else 0.0 for i in range(n)])
+        pad = n_max - log.n_samples
+        u_pad = np.concatenate([u, np.repeat(u[-1:], pad, axis=0)])
+        y = log.q_rad[:, list(moving)]
+        y_pad = np.concatenate([y, np.repeat(y[-1:], pad, axis=0)])
+        mask = np.concatenate([np.ones(log.n_samples), np.zeros(pad)])
+        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s))
+    cols = list(zip(*rows, strict=True))
+    return FitData(q0_rad=jnp.asarray(np.stack(cols[0])), dq0_rad_s=jnp.asarray(np.stack(cols[1])),
+                   p0_pa=jnp.asarray(np.stack(cols[2])), held_q_rad=jnp.asarray(np.stack(cols[3])),
+                   u_pa=jnp.asarray(np.stack(cols[4])), y_rad=jnp.asarray(np.stack(cols[5])),
+                   mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])))
+
+
+def default_substeps(dt_s: float, max_step_s: float = 0.0101) -> int:
+    """RK4 steps per sample so that each is at most ``max_step_s`` (stiff valves, friction)."""
+    return max(1, math.ceil(dt_s / max_step_s - 1e-9))
