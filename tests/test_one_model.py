@@ -120,9 +120,10 @@ def test_general_jacobians_of_an_imperfect_arm():
     rng = np.random.default_rng(6)
     xs, us = _random_states(arm, seed=6)
     xp = jnp.concatenate([xs[0], rng.uniform(-1, 1, 4)])
-    f, fx, fu = true.dynamics_and_jacobians(0.0, xp, jnp.asarray(us[0]))
-    _assert_same(f, true.dynamics(0.0, xp, jnp.asarray(us[0])))
-    _assert_same(fx, jax.jacfwd(lambda x: true.dynamics(0.0, x, jnp.asarray(us[0])))(xp))
+    u = jnp.asarray(us[0])
+    f, fx, fu = jax.jit(lambda x, u: true.dynamics_and_jacobians(0.0, x, u))(xp, u)
+    _assert_same(f, true.dynamics(0.0, xp, u))
+    _assert_same(fx, jax.jit(jax.jacfwd(lambda x: true.dynamics(0.0, x, u)))(xp))
     assert fu.shape == (8 * 2, 4)
 
 
