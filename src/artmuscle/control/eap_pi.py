@@ -77,7 +77,7 @@ class SineReference(eqx.Module):
     period_s: Float[Array, ""] = eqx.field(converter=jnp.asarray)
 
     def __call__(self, t_s: Float[Array, ""]) -> Float[Array, ""]:
-        return self.amplitude_m * jnp.sin(2.0 * jnp.pi * t_s / self.period_s)
+        return self.amplitude_m * jnp.sin(jnp.pi * 2.0 * t_s / self.period_s)
 
 
 # ---------------------------------------------------------------------------------------

@@ -26,8 +26,9 @@ from artmuscle.report.claims import Claim
 Status = Literal["ok", "missing", "failed"]
 
 #: Modules every experiment depends on (the model and the report machinery).
-BASE_MODULES = ("artmuscle.model.arm", "artmuscle.model.chain", "artmuscle.model.joint",
-                "artmuscle.model.muscle", "artmuscle.model.valve", "artmuscle.config",
+BASE_MODULES = ("artmuscle.model.arm", "artmuscle.model.chain", "artmuscle.model.chain_planar",
+                "artmuscle.model.joint", "artmuscle.model.muscle", "artmuscle.model.valve",
+                "artmuscle.model.imperfections", "artmuscle.units", "artmuscle.config",
                 "artmuscle.simulate",
                 "artmuscle.report.claims", "artmuscle.report.plots",
                 "artmuscle.report.figures", "artmuscle.report.experiments")
