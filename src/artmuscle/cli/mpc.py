@@ -1,17 +1,21 @@
-"""``artmuscle mpc {reach,throw,max-ee-speed}``: a controller on sampled imperfect plants.
+"""``artmuscle mpc TASK``: a controller on sampled imperfect plants, for every registered task.
 
 Solves the task on the nominal model, builds the chosen controller (open-loop replay,
 replay + iLQR gains, or receding-horizon iLQR), runs it on ``--samples`` plants of the
 ``--mismatch`` preset or TOML file (batched), and reports the task metric's mean, p5 and p95
-beside the nominal prediction, the controller's tick times and the largest command.
+beside the nominal prediction, the controller's tick times and the largest command. The
+subcommands are made from :mod:`artmuscle.tasks.registry` (one per task, the same flags).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
+import click
 import typer
+from typer.core import TyperGroup
 
 from artmuscle.cli._common import (
     JsonOption,
@@ -24,8 +28,30 @@ from artmuscle.cli._common import (
     run_command,
     to_jsonable,
 )
+from artmuscle.tasks import registry
 
-mpc_app = typer.Typer(name="mpc", no_args_is_help=True,
+
+class _TaskGroup(TyperGroup):
+    """``artmuscle mpc``'s group: one subcommand per registered task, made when the group
+    is asked for its commands (so a task registered at run time has one too)."""
+
+    def _sync(self) -> None:
+        for defn in registry.definitions():
+            if defn.name not in self.commands:
+                one = typer.Typer()
+                one.command(defn.name, help=defn.mpc_help)(_command(defn.name))
+                self.add_command(typer.main.get_command(one), defn.name)
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        self._sync()
+        return super().list_commands(ctx)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        self._sync()
+        return super().get_command(ctx, cmd_name)
+
+
+mpc_app = typer.Typer(name="mpc", no_args_is_help=True, cls=_TaskGroup,
                       help="Closed loops (open-loop replay, iLQR gains, MPC) on a mismatched "
                            "plant, Monte-Carlo over plant samples.")
 
@@ -111,37 +137,16 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
     run_command(go)
 
 
-@mpc_app.command("reach")
-def reach(robot: str = RobotOption, controller: str = ControllerOption,
-          mismatch: str = MismatchOption, samples: int = SamplesOption,
-          rate_hz: float = RateOption, horizon_s: float = HorizonOption,
-          seed: int = SeedOption, delay_ms: float = DelayOption,
-          adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
-          out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
-    """Reach (thesis task 1); metric: final angle error |q(T) - q_ref|, rad."""
-    _run("reach", robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-         json_out, delay_ms, adapt_valves, control_weight)
+def _command(task_name: str) -> Callable[..., None]:
+    """The ``artmuscle mpc TASK`` command of one registered task (same flags for every task)."""
 
+    def command(robot: str = RobotOption, controller: str = ControllerOption,
+                mismatch: str = MismatchOption, samples: int = SamplesOption,
+                rate_hz: float = RateOption, horizon_s: float = HorizonOption,
+                seed: int = SeedOption, delay_ms: float = DelayOption,
+                adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
+                out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
+        _run(task_name, robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
+             json_out, delay_ms, adapt_valves, control_weight)
 
-@mpc_app.command("throw")
-def throw(robot: str = RobotOption, controller: str = ControllerOption,
-          mismatch: str = MismatchOption, samples: int = SamplesOption,
-          rate_hz: float = RateOption, horizon_s: float = HorizonOption,
-          seed: int = SeedOption, delay_ms: float = DelayOption,
-          adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
-          out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
-    """Throw (thesis task 4); metric: throw distance, m (thesis: 3 m predicted, 2.3 m real)."""
-    _run("throw", robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-         json_out, delay_ms, adapt_valves, control_weight)
-
-
-@mpc_app.command("max-ee-speed")
-def max_ee_speed(robot: str = RobotOption, controller: str = ControllerOption,
-                 mismatch: str = MismatchOption, samples: int = SamplesOption,
-                 rate_hz: float = RateOption, horizon_s: float = HorizonOption,
-                 seed: int = SeedOption, delay_ms: float = DelayOption,
-                 adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
-                 out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
-    """Maximum hand speed (thesis task 3); metric: |v_ee(T)|, m/s."""
-    _run("max-ee-speed", robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-         json_out, delay_ms, adapt_valves, control_weight)
+    return command

@@ -22,8 +22,12 @@ from artmuscle.cli._common import (
     to_jsonable,
 )
 from artmuscle.errors import InputError, check_range
+from artmuscle.tasks import registry
 
-TASKS = ("reach", "max-joint-speed", "max-ee-speed", "throw", "kick")
+
+def _takers(flag: str) -> str:
+    """The registered tasks that take a task-specific flag (for its help)."""
+    return ", ".join(d.name for d in registry.definitions() if flag in d.cli_flags)
 
 
 def register(app: typer.Typer) -> None:
@@ -79,11 +83,9 @@ def _write_outputs(outcome: Any, out_dir: Path, compare: dict | None = None) -> 
 def _build_task(name: str, robot: str, case: str, pressure_sum_bar: str | None,
                 load_kg: float | None, horizon_s: float | None, dt_s: float | None,
                 seed: int, state_limits: bool = True) -> Any:
-    from artmuscle import tasks
     from artmuscle.config import load_robot
 
-    if name not in TASKS:
-        raise InputError(f"task must be one of {', '.join(TASKS)}; got {name!r}")
+    defn = registry.definition(name)
     if case not in ("co-contraction", "independent"):
         raise InputError(f"--case must be 'co-contraction' or 'independent'; got {case!r}")
     arm = load_robot(robot)
@@ -96,13 +98,16 @@ def _build_task(name: str, robot: str, case: str, pressure_sum_bar: str | None,
         kwargs["horizon_s"] = horizon_s
     if dt_s is not None:
         kwargs["dt_s"] = dt_s
-    if name == "throw":
+    if "--no-state-limits" in defn.cli_flags:
         kwargs["state_limits"] = state_limits
-    return tasks.make_task(name, arm, **kwargs)
+    elif not state_limits:
+        err_console.print(f"warning: --no-state-limits is ignored by {name} (it applies to "
+                          f"{_takers('--no-state-limits')})")
+    return defn.build(arm, **kwargs)
 
 
 def task(
-    name: str = typer.Argument(..., help=f"One of: {', '.join(TASKS)}."),
+    name: str = typer.Argument(..., help=f"One of: {', '.join(registry.task_names())}."),
     robot: str = RobotOption,
     case: str = typer.Option("independent", "--case",
                              help="co-contraction (Case I, fixed pressure sums) or "
@@ -115,10 +120,11 @@ def task(
     seed: int = typer.Option(0, "--seed", help="Seed of the symmetry-breaking initial guess."),
     max_iter: int = typer.Option(200, "--max-iter", help="iLQR iteration budget."),
     compare_pi: bool = typer.Option(False, "--compare-pi",
-                                    help="reach only: also run the feed-forward PI (Fig 5.7)."),
+                                    help=f"{_takers('--compare-pi')} only: also run the "
+                                         "feed-forward PI (Fig 5.7)."),
     no_state_limits: bool = typer.Option(False, "--no-state-limits",
-                                         help="throw only: drop the joint-limit barrier "
-                                              "(thesis Fig 5.14)."),
+                                         help=f"{_takers('--no-state-limits')} only: drop the "
+                                              "joint-limit barrier (thesis Fig 5.14)."),
     out: Path = typer.Option(None, "--out", help="Output directory (default out/<task>)."),
     json_out: bool = JsonOption,
 ) -> None:
@@ -129,8 +135,9 @@ def task(
         from artmuscle.tasks.run import solve_task
 
         check_range("--max-iter", max_iter, 1, 10000)
-        if compare_pi and name != "reach":
-            raise InputError("--compare-pi applies to the reach task only")
+        if compare_pi and "--compare-pi" not in registry.definition(name).cli_flags:
+            raise InputError(f"--compare-pi applies to the {_takers('--compare-pi')} task "
+                             "only")
         t = _build_task(name, robot, case, pressure_sum_bar, load_kg, horizon_s, dt_s, seed,
                         state_limits=not no_state_limits)
         out_dir = prepare_out(out or Path("out") / name)

@@ -45,7 +45,8 @@ from artmuscle.design.spec import SweepSpec, TaskSpec
 from artmuscle.model.arm import Arm
 from artmuscle.ocp import RK4Discretisation, Solution
 from artmuscle.ocp.ilqr import solve
-from artmuscle.tasks import THROW_LIMITS_RAD, Task, ThrowDistance, make_task
+from artmuscle.tasks import Task, make_task
+from artmuscle.tasks import metrics as task_metrics
 
 
 def _options_key(options: dict[str, Any]) -> tuple:
@@ -116,22 +117,12 @@ def _better(a: Solution, b: Solution) -> bool:
 
 
 def task_metric(task: Task, task_spec: TaskSpec, xs: Array) -> float:
-    """The task metric of :data:`TASK_METRICS` for the trajectory ``xs (N+1, nx)``."""
-    arm, x = task.arm, xs[-1]
-    q, dq, _, _ = arm.split_state(x)
-    name = task_spec.name
-    if name == "throw":
-        return float(ThrowDistance(arm, task.shoulder_height_m)(x))
-    if name == "max-ee-speed":
-        return float(jnp.linalg.norm(arm.ee_velocity(q, dq)))
-    if name == "max-joint-speed":
-        j = arm.joint_names.index(str(task_spec.options.get("joint", "elbow")))
-        return float(jnp.abs(dq[j]))
-    if name == "kick":
-        d = jnp.asarray(task_spec.options.get("direction", (1.0, 0.0, 0.0)), dtype=float)
-        return float(arm.ee_velocity(q, dq) @ (d / jnp.linalg.norm(d)))
-    q_ref = jnp.asarray(task.ocp.terminal_cost.terms[0].reference)
-    return float(jnp.linalg.norm(q - q_ref))
+    """The task's registered metric (:data:`TASK_METRICS`) for the trajectory ``xs (N+1, nx)``.
+
+    ``task_spec`` is kept for the callers; the metric reads its parameters (joint, kick
+    direction, target) from the task's own problem.
+    """
+    return float(task_metrics.task_metric(task, xs[-1]))
 
 
 #: RK4 substeps of the re-simulation check (:func:`fine_rollout`).
@@ -164,17 +155,10 @@ def fine_rollout(task: Task, us: Array) -> Array:
 def limit_violation_deg(task: Task, xs: Array) -> float:
     """Largest excursion of a joint beyond the task's limits over the motion, deg (0 inside).
 
-    The throw is judged against the thesis limits [-28.5, 114.6] deg (its barrier's), the
-    other tasks against the arm's joint limits.
+    The limits are the task's registered ones: the throw is judged against the thesis limits
+    [-28.5, 114.6] deg (its barrier's), the other tasks against the arm's joint limits.
     """
-    n = task.arm.n_joints
-    q = np.asarray(xs[:, :n])
-    if task.name == "throw":
-        lim = np.tile(np.array(THROW_LIMITS_RAD), (n, 1))
-    else:
-        lim = np.asarray(task.arm.joint_limits_rad)
-    over = np.maximum(q - lim[:, 1], lim[:, 0] - q)
-    return float(np.degrees(max(over.max(), 0.0)))
+    return math.degrees(task_metrics.limit_violation_rad(task, xs))
 
 
 @eqx.filter_jit

@@ -10,7 +10,7 @@ how to sample them and what to record::
                                         # status "inaccurate"
 
     [task]
-    name = "throw"                      # reach | max-joint-speed | max-ee-speed | throw | kick
+    name = "throw"                      # a registered task: reach | max-joint-speed | ... | kick
     case = "independent"
     seeds = [0, 1]                      # best of these initial guesses, by cost
     max_iter = 100
@@ -47,21 +47,24 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from artmuscle.config import robot_config
 from artmuscle.config.schema import RobotConfig
 from artmuscle.design.params import apply_design, resolve
-from artmuscle.errors import ConfigError
+from artmuscle.errors import ConfigError, InputError
+from artmuscle.tasks import registry
 
-#: Task metric recorded for each task: (column name, larger is better).
-TASK_METRICS: dict[str, tuple[str, bool]] = {
-    "throw": ("throw_distance_m", True),
-    "max-ee-speed": ("ee_speed_m_s", True),
-    "max-joint-speed": ("joint_speed_rad_s", True),
-    "kick": ("kick_speed_m_s", True),
-    "reach": ("final_error_rad", False),
-}
+#: Task metric recorded for each task: (column name, larger is better), read from the task
+#: registry (``throw -> ("throw_distance_m", True)``, ``reach -> ("final_error_rad", False)``).
+TASK_METRICS = registry.MetricColumns()
 #: Optional metric groups (``metrics = [...]`` in the spec).
 METRIC_GROUPS = ("cost", "air", "stiffness", "torque")
 
@@ -96,7 +99,7 @@ class SamplingSpec(_Strict):
 
 
 class TaskSpec(_Strict):
-    name: Literal["reach", "max-joint-speed", "max-ee-speed", "throw", "kick"]
+    name: str
     case: Literal["independent", "co-contraction"] = "independent"
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1, max_length=32)
     max_iter: int = Field(default=100, ge=1, le=10_000)
@@ -104,13 +107,18 @@ class TaskSpec(_Strict):
                        description="iLQR stop: expected improvement <= tol |J|")
     options: dict[str, float | int | bool | list[float]] = Field(default_factory=dict)
 
+    @field_validator("name")
+    @classmethod
+    def _registered(cls, name: str) -> str:
+        try:
+            registry.definition(name)
+        except InputError as e:
+            raise ValueError(str(e)) from None
+        return name
+
     @model_validator(mode="after")
     def _known_options(self) -> TaskSpec:
-        from artmuscle import tasks
-
-        factory = {"reach": tasks.reach, "max-joint-speed": tasks.max_joint_speed,
-                   "max-ee-speed": tasks.max_ee_speed, "throw": tasks.throw,
-                   "kick": tasks.kick}[self.name]
+        factory = registry.definition(self.name).factory_fn()
         allowed = set(inspect.signature(factory).parameters) - {"arm", "case", "seed"}
         bad = sorted(set(self.options) - allowed)
         if bad:

@@ -3,7 +3,8 @@
 ``N`` plants are drawn by :func:`artmuscle.robustness.mismatch.sample_plants` (seeded), the
 closed loop of :func:`artmuscle.robustness.mismatch.closed_loop` runs on all of them at once
 (``vmap``), and each
-final state is scored by the task's metric (:func:`task_metric`):
+final state is scored by the task's metric (:func:`task_metric`), the one its entry in
+:mod:`artmuscle.tasks.registry` declares, for example:
 
 - ``reach``: final angle error ``|q(T) - q_ref|`` (Euclidean over the joints), rad;
 - ``throw``: distance of a ball released at ``T`` (:class:`~artmuscle.tasks.ThrowDistance`), m;
@@ -29,39 +30,19 @@ from jaxtyping import Array
 
 from artmuscle.control.mpc import make_controller
 from artmuscle.controller import Controller
-from artmuscle.errors import InputError, check_range
+from artmuscle.errors import check_range
 from artmuscle.ocp import Solution
 from artmuscle.robustness import mismatch as mm
-from artmuscle.tasks import Task, ThrowDistance
+from artmuscle.tasks import Task, metrics
+from artmuscle.tasks.registry import definition
 
 __all__ = ["MonteCarloResult", "batch_closed_loop", "plot_spread", "run_monte_carlo",
            "summarise", "task_metric", "time_ticks"]
 
-METRIC_UNITS = {"reach": "rad", "throw": "m", "max-ee-speed": "m/s"}
-
-
-class _Metric(eqx.Module):
-    task: Task
-
-    def __call__(self, x: Array) -> Array:
-        task = self.task
-        arm = task.arm
-        n = arm.n_joints
-        if task.name == "reach":
-            q_ref = task.ocp.terminal_cost.terms[0].reference
-            return jnp.linalg.norm(x[:n] - q_ref)
-        if task.name == "throw":
-            return ThrowDistance(arm, task.shoulder_height_m)(x)
-        if task.name == "max-ee-speed":
-            return jnp.linalg.norm(arm.ee_velocity(x[:n], x[n:2 * n]))
-        raise InputError(f"task must be one of {', '.join(METRIC_UNITS)}; got {task.name!r}")
-
-
 def task_metric(task: Task, x_final: Array) -> Array:
-    """The task's metric of final states ``(..., nx)`` (module docstring), shape ``(...)``."""
-    f = _Metric(task)
-    x = jnp.asarray(x_final)
-    return f(x) if x.ndim == 1 else jax.vmap(f)(x.reshape(-1, x.shape[-1])).reshape(x.shape[:-1])
+    """The task's registered metric of final states ``(..., nx)``, shape ``(...)``
+    (:func:`artmuscle.tasks.metrics.task_metric`)."""
+    return metrics.task_metric(task, x_final)
 
 
 @eqx.filter_jit
@@ -123,10 +104,9 @@ def run_monte_carlo(task: Task, sol: Solution, controller: Controller, name: str
     result is reproducible. ``control_dt_s`` defaults to the task's step.
 
     Raises:
-        InputError: ``samples < 1`` or a task without a metric.
+        InputError: a task that is not registered (it has no metric).
     """
-    if task.name not in METRIC_UNITS:
-        raise InputError(f"task must be one of {', '.join(METRIC_UNITS)}; got {task.name!r}")
+    definition(task)  # an unregistered task has no metric: InputError before any work
     dt = float(task.ocp.dt_s) if control_dt_s is None else float(control_dt_s)
     t_end = float(task.ocp.N * task.ocp.dt_s)
     n_ticks = round(t_end / dt)
@@ -180,7 +160,7 @@ def plot_spread(results: list[MonteCarloResult], path: Path, title: str = "") ->
 
     task = results[0].task
     n = task.arm.n_joints
-    unit = METRIC_UNITS.get(task.name, "")
+    unit = definition(task).metric_unit
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.2))
     ax0.boxplot([r.metrics for r in results], whis=(5, 95), showmeans=True)
     ax0.set_xticks(range(1, len(results) + 1), [r.controller for r in results])
@@ -228,7 +208,7 @@ class Study:
         nominal = s["nominal_metric"]
         doc.update({
             "task": self.task.name, "robot": self.task.arm.name,
-            "metric_unit": METRIC_UNITS[self.task.name], "mismatch": self.config.name,
+            "metric_unit": definition(self.task).metric_unit, "mismatch": self.config.name,
             "task_metric_std": s["task_metric_std"], "min_pressure_bar": s["min_pressure_bar"],
             "pressure_bounds_bar": [self.task.arm.pressure_min_pa / 1e5,
                                     self.task.arm.pressure_max_pa / 1e5],

@@ -1,31 +1,75 @@
-"""The thesis's optimal-control tasks: problem factories (:mod:`.problems`) and solving one and
-measuring the result (:mod:`.run`). ``from artmuscle import tasks; tasks.throw(arm)``."""
+"""The thesis's optimal-control tasks: the registry that declares each task once
+(:mod:`.registry`), the problem factories (:mod:`.problems`), their metrics (:mod:`.metrics`)
+and solving one and measuring the result (:mod:`.run`). ``from artmuscle import tasks;
+tasks.throw(arm)``.
 
-from artmuscle.tasks.problems import (
-    TASK_NAMES,
-    THROW_LIMITS_RAD,
-    Case,
-    ControlledArm,
-    EESpeedSquared,
-    Stiffness,
-    Task,
-    ThrowDistance,
-    ee_speeds,
-    kick,
-    make_input_map,
-    make_task,
-    max_ee_speed,
-    max_joint_speed,
-    reach,
-    stiffness_profiles,
-    thesis_joint_indices,
-    throw,
-    throw_distance,
-)
-from artmuscle.tasks.run import TaskOutcome, outcome_of, solve_task
+The names are loaded on first use (PEP 562), so that importing the light registry (the CLI
+does, to list the tasks) does not import JAX.
+"""
 
-__all__ = ["TASK_NAMES", "THROW_LIMITS_RAD", "Case", "ControlledArm", "EESpeedSquared",
-           "Stiffness", "Task", "TaskOutcome", "ThrowDistance", "ee_speeds", "kick",
-           "make_input_map", "make_task", "max_ee_speed", "max_joint_speed", "outcome_of",
-           "reach", "solve_task", "stiffness_profiles", "thesis_joint_indices", "throw",
-           "throw_distance"]
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "registry": ("TaskDef", "definition", "definitions", "make_task", "register",
+                 "task_names", "unregister", "THROW_LIMITS_RAD"),
+    "problems": ("Case", "ControlledArm", "EESpeedSquared", "Stiffness", "Task",
+                 "ThrowDistance", "ee_speeds", "kick", "make_input_map", "max_ee_speed",
+                 "max_joint_speed", "reach", "stiffness_profiles", "thesis_joint_indices",
+                 "throw", "throw_distance"),
+    "metrics": ("task_metric",),
+    "run": ("TaskOutcome", "outcome_of", "solve_task"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+
+__all__ = ["THROW_LIMITS_RAD", "Case", "ControlledArm", "EESpeedSquared", "Stiffness", "Task",
+           "TaskDef", "TaskOutcome", "ThrowDistance", "definition", "definitions", "ee_speeds",
+           "kick", "make_input_map", "make_task", "max_ee_speed", "max_joint_speed", "outcome_of",
+           "reach", "register", "solve_task", "stiffness_profiles", "task_metric", "task_names",
+           "thesis_joint_indices", "throw", "throw_distance", "unregister"]
+
+if TYPE_CHECKING:
+    from artmuscle.tasks.metrics import task_metric
+    from artmuscle.tasks.problems import (
+        Case,
+        ControlledArm,
+        EESpeedSquared,
+        Stiffness,
+        Task,
+        ThrowDistance,
+        ee_speeds,
+        kick,
+        make_input_map,
+        max_ee_speed,
+        max_joint_speed,
+        reach,
+        stiffness_profiles,
+        thesis_joint_indices,
+        throw,
+        throw_distance,
+    )
+    from artmuscle.tasks.registry import (
+        THROW_LIMITS_RAD,
+        TaskDef,
+        definition,
+        definitions,
+        make_task,
+        register,
+        task_names,
+        unregister,
+    )
+    from artmuscle.tasks.run import TaskOutcome, outcome_of, solve_task
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

@@ -2,7 +2,8 @@
 
 Each factory returns a :class:`Task`: an :class:`~artmuscle.ocp.OptimalControlProblem`
 (named, weighted cost terms, horizon, control box, initial state) plus the input
-parametrisation and a default initial guess. No solver code lives here.
+parametrisation and a default initial guess. No solver code lives here; each task's name,
+metric and summary keys are declared once, in :mod:`artmuscle.tasks.registry`.
 
 Controls are in **bar** inside the problems (pressures in Pa would make ``Q_uu`` ~1e-10 and the
 regulariser meaningless); :class:`ControlledArm` multiplies by 1e5 before the arm sees them.
@@ -38,12 +39,10 @@ from artmuscle.ocp import (
     RK4Discretisation,
     WeightedSum,
 )
+from artmuscle.tasks.registry import THROW_LIMITS_RAD
 from artmuscle.units import PA_PER_BAR
 
 Case = Literal["co-contraction", "independent"]
-TASK_NAMES = ("reach", "max-joint-speed", "max-ee-speed", "throw", "kick")
-#: Thesis joint limits of the throwing task, rad ([-28.5, 114.6] deg).
-THROW_LIMITS_RAD = (math.radians(-28.5), math.radians(114.6))
 
 
 class ControlledArm(eqx.Module):
@@ -71,7 +70,7 @@ class Task(eqx.Module):
     """An optimal-control task on the arm.
 
     Attributes:
-        name: task name (static), one of :data:`TASK_NAMES`.
+        name: task name (static), its entry in :mod:`artmuscle.tasks.registry`.
         case: ``"co-contraction"`` (Case I) or ``"independent"`` (Case II) (static).
         ocp: the problem (controls in bar).
         plant: the arm with its input map.
@@ -493,15 +492,6 @@ def _pumping_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, dt_s: 
             us = us.at[:, 2 * j + 1].set(mid - half * s)
     noise = 0.05 * jax.random.normal(jax.random.PRNGKey(seed), us.shape)
     return jnp.clip(us + noise, lo, hi)
-
-
-def make_task(name: str, arm: Arm, **kwargs) -> Task:
-    """Build a task by its CLI name (``reach``, ``max-joint-speed``, ...)."""
-    factories = {"reach": reach, "max-joint-speed": max_joint_speed,
-                 "max-ee-speed": max_ee_speed, "throw": throw, "kick": kick}
-    if name not in factories:
-        raise InputError(f"task must be one of {', '.join(TASK_NAMES)}; got {name!r}")
-    return factories[name](arm, **kwargs)
 
 
 # ---------------------------------------------------------------------- analysis

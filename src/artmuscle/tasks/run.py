@@ -3,7 +3,7 @@
 :func:`solve_task` calls the iLQR solver on the task's problem from its default guess and
 returns a :class:`TaskOutcome`: the :class:`~artmuscle.ocp.Solution`, the desired pressures
 in Pa, the stiffness and hand-speed profiles, and :meth:`TaskOutcome.summary`, the JSON
-document of the CLI (keys are a contract).
+document of the CLI (keys are a contract; a task's own keys come from its registry entry).
 """
 
 from __future__ import annotations
@@ -14,14 +14,9 @@ import numpy as np
 
 from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import ProgressCallback, solve
-from artmuscle.tasks.problems import (
-    THROW_LIMITS_RAD,
-    Stiffness,
-    Task,
-    ee_speeds,
-    stiffness_profiles,
-    throw_distance,
-)
+from artmuscle.tasks.metrics import judged_limits_rad, limit_violation_rad
+from artmuscle.tasks.problems import Stiffness, Task, ee_speeds, stiffness_profiles
+from artmuscle.tasks.registry import definition
 
 
 @dataclass
@@ -50,18 +45,13 @@ class TaskOutcome:
         return np.asarray(self.task.ocp.times_s())
 
     def limits_rad(self) -> np.ndarray:
-        """``(n, 2)`` joint limits the task is judged against (throw: the thesis's)."""
-        arm = self.task.arm
-        if self.task.name == "throw":
-            return np.tile(np.array(THROW_LIMITS_RAD), (arm.n_joints, 1))
-        return np.asarray(arm.joint_limits_rad)
+        """``(n, 2)`` joint limits the task is judged against (the registry's; throw: the
+        thesis's)."""
+        return judged_limits_rad(self.task)
 
     def state_limit_violation_rad(self) -> float:
         """Largest excursion of any joint beyond its limits over the motion, rad (0 inside)."""
-        q = np.asarray(self.solution.xs[:, :self.task.arm.n_joints])
-        lim = self.limits_rad()
-        over = np.maximum(q - lim[:, 1], lim[:, 0] - q)
-        return float(max(over.max(), 0.0))
+        return limit_violation_rad(self.task, self.solution.xs)
 
     def summary(self) -> dict:
         """The CLI's JSON document (contract keys first, then extras)."""
@@ -86,9 +76,7 @@ class TaskOutcome:
             "min_pressure_bar": float(p_all.min()),
             "state_limit_violation_rad": self.state_limit_violation_rad(),
         }
-        if self.task.name == "throw":
-            doc["throw_distance_m"] = throw_distance(self.task, sol.xs[-1])
-            doc["release_speed_m_s"] = float(self.ee_speed_m_s[-1])
+        doc.update(definition(self.task).summary_of(self.task, sol.xs))
         doc.update({
             "robot": arm.name,
             "joint_names": list(arm.joint_names),

@@ -1,0 +1,98 @@
+"""The thesis tasks' metrics and summary keys, as named by :mod:`artmuscle.tasks.registry`.
+
+A metric is ``metric(task, x_final) -> scalar`` of one final state ``x (nx,) = [q, dq, P, dP]``
+(traceable: the Monte-Carlo vmaps it over plant samples). The objective's parameters (target,
+joint, kick direction) are read from the task's own terminal cost terms, so a metric always
+measures the problem that was solved.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike
+
+from artmuscle.ocp.costs import CostTerm
+from artmuscle.tasks.problems import Task, ThrowDistance, ee_speeds, throw_distance
+from artmuscle.tasks.registry import definition
+
+
+def task_metric(task: Task, x_final: ArrayLike) -> Array:
+    """The registered metric of ``task`` for final states ``(..., nx)``, shape ``(...)``.
+
+    Raises:
+        InputError: the task is not registered.
+    """
+    defn = definition(task)
+    x = jnp.asarray(x_final)
+    if x.ndim == 1:
+        return defn.metric_of(task, x)
+    flat = jax.vmap(lambda xi: defn.metric_of(task, xi))(x.reshape(-1, x.shape[-1]))
+    return flat.reshape(x.shape[:-1])
+
+
+def judged_limits_rad(task: Task) -> np.ndarray:
+    """``(n, 2)`` joint limits the task's motion is judged against, rad (registry's
+    ``limits_rad`` for every joint, else the arm's own)."""
+    lim = definition(task).limits_rad
+    if lim is None:
+        return np.asarray(task.arm.joint_limits_rad)
+    return np.tile(np.array(lim, dtype=float), (task.arm.n_joints, 1))
+
+
+def limit_violation_rad(task: Task, xs: ArrayLike) -> float:
+    """Largest excursion of any joint beyond :func:`judged_limits_rad` over ``xs (N+1, nx)``,
+    rad (0 inside)."""
+    q = np.asarray(xs)[:, :task.arm.n_joints]
+    lim = judged_limits_rad(task)
+    over = np.maximum(q - lim[:, 1], lim[:, 0] - q)
+    return float(max(over.max(), 0.0))
+
+
+def terminal_term(task: Task, name: str) -> CostTerm:
+    """The terminal cost term called ``name`` of the task's problem.
+
+    Raises:
+        KeyError: the task's terminal cost has no such term.
+    """
+    cost = task.ocp.terminal_cost
+    if name not in cost.names:
+        raise KeyError(f"task {task.name!r} has no terminal cost term {name!r} "
+                       f"(it has {', '.join(cost.names)})")
+    return cost.terms[cost.names.index(name)]
+
+
+def final_angle_error(task: Task, x: Array) -> Array:
+    """Reach: ``|q(T) - q_ref|`` (Euclidean over the joints), rad."""
+    q_ref = terminal_term(task, "final_angle").reference
+    return jnp.linalg.norm(x[:task.arm.n_joints] - q_ref)
+
+
+def final_joint_speed(task: Task, x: Array) -> Array:
+    """Max joint speed: ``|dq_j(T)|`` of the task's joint, rad/s."""
+    return jnp.abs(x[terminal_term(task, "joint_speed").fn.index])
+
+
+def final_ee_speed(task: Task, x: Array) -> Array:
+    """Max hand speed: ``|v_ee(T)|``, m/s."""
+    n = task.arm.n_joints
+    return jnp.linalg.norm(task.arm.ee_velocity(x[:n], x[n:2 * n]))
+
+
+def final_throw_distance(task: Task, x: Array) -> Array:
+    """Throw: distance of a ball released at ``T`` (:class:`ThrowDistance`), m."""
+    return ThrowDistance(task.arm, task.shoulder_height_m)(x)
+
+
+def final_kick_speed(task: Task, x: Array) -> Array:
+    """Kick: hand speed along the kick direction, ``v_ee(T) . d``, m/s."""
+    return terminal_term(task, "kick_speed").fn(x)
+
+
+def throw_summary(task: Task, xs: Array) -> dict[str, Any]:
+    """Throw's summary keys: ``throw_distance_m`` and ``release_speed_m_s`` (hand speed at T)."""
+    return {"throw_distance_m": throw_distance(task, xs[-1]),
+            "release_speed_m_s": float(ee_speeds(task.arm, xs)[-1])}
