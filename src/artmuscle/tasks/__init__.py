@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "registry": ("TaskDef", "definition", "definitions", "make_task", "register",
                  "task_names", "unregister", "THROW_LIMITS_RAD"),
-    "problems": ("Case", "ControlledArm", "EESpeedSquared", "Stiffness", "Task",
-                 "ThrowDistance", "ee_speeds", "kick", "make_input_map", "max_ee_speed",
-                 "max_joint_speed", "reach", "stiffness_profiles", "thesis_joint_indices",
-                 "throw", "throw_distance"),
-    "metrics": ("task_metric",),
+    "problems": ("Case", "ControlledArm", "EESpeedSquared", "Task", "ThrowDistance", "kick",
+                 "make_input_map", "max_ee_speed", "max_joint_speed", "reach",
+                 "thesis_joint_indices", "throw"),
+    "metrics": ("Stiffness", "ee_speeds", "stiffness_profiles", "task_metric",
+                "throw_distance"),
     "run": ("TaskOutcome", "outcome_of", "solve_task"),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
@@ -31,24 +31,26 @@ __all__ = ["THROW_LIMITS_RAD", "Case", "ControlledArm", "EESpeedSquared", "Stiff
            "thesis_joint_indices", "throw", "throw_distance", "unregister"]
 
 if TYPE_CHECKING:
-    from artmuscle.tasks.metrics import task_metric
+    from artmuscle.tasks.metrics import (
+        Stiffness,
+        ee_speeds,
+        stiffness_profiles,
+        task_metric,
+        throw_distance,
+    )
     from artmuscle.tasks.problems import (
         Case,
         ControlledArm,
         EESpeedSquared,
-        Stiffness,
         Task,
         ThrowDistance,
-        ee_speeds,
         kick,
         make_input_map,
         max_ee_speed,
         max_joint_speed,
         reach,
-        stiffness_profiles,
         thesis_joint_indices,
         throw,
-        throw_distance,
     )
     from artmuscle.tasks.registry import (
         THROW_LIMITS_RAD,

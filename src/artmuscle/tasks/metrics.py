@@ -1,4 +1,6 @@
-"""The thesis tasks' metrics and summary keys, as named by :mod:`artmuscle.tasks.registry`.
+"""Measuring a task's motion: the thesis tasks' metrics and summary keys (as named by
+:mod:`artmuscle.tasks.registry`), the judged joint limits, and the stiffness and hand-speed
+profiles along a trajectory.
 
 A metric is ``metric(task, x_final) -> scalar`` of one final state ``x (nx,) = [q, dq, P, dP]``
 (traceable: the Monte-Carlo vmaps it over plant samples). The objective's parameters (target,
@@ -10,13 +12,16 @@ from __future__ import annotations
 
 from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.model.arm import Arm
+from artmuscle.model.joint import linear_coefficients
 from artmuscle.ocp.costs import CostTerm
-from artmuscle.tasks.problems import Task, ThrowDistance, ee_speeds, throw_distance
+from artmuscle.tasks.problems import Task, ThrowDistance
 from artmuscle.tasks.registry import definition
 
 
@@ -96,3 +101,40 @@ def throw_summary(task: Task, xs: Array) -> dict[str, Any]:
     """Throw's summary keys: ``throw_distance_m`` and ``release_speed_m_s`` (hand speed at T)."""
     return {"throw_distance_m": throw_distance(task, xs[-1]),
             "release_speed_m_s": float(ee_speeds(task.arm, xs)[-1])}
+
+
+# ---------------------------------------------------------------------- profiles
+
+
+class Stiffness(eqx.Module):
+    """Stiffness profiles along a trajectory, ``(N+1, n)`` each, N m/rad.
+
+    Attributes:
+        linear: ``K3 (P1 + P2)`` (eq. 3.22).
+        full: ``-dT/dq`` of the full Tondu law at the actual angles and pressures.
+    """
+
+    linear: Array
+    full: Array
+
+
+def stiffness_profiles(arm: Arm, xs: Array) -> Stiffness:
+    """Both stiffness measures along the states ``xs (N+1, nx)`` (actual muscle pressures)."""
+    q, _, p, _ = arm.split_state(xs)
+    c = linear_coefficients(arm.joints)
+    pairs = p.reshape(p.shape[0], -1, 2)
+    linear = c.k3 * (pairs[..., 0] + pairs[..., 1])
+    full = jax.vmap(arm.stiffness)(q, p)
+    return Stiffness(linear=linear, full=full)
+
+
+def ee_speeds(arm: Arm, xs: Array) -> Array:
+    """Hand speed ``|v_ee|`` along ``xs``, ``(N+1,)``, m/s."""
+    q, dq, _, _ = arm.split_state(xs)
+    v = jax.vmap(arm.ee_velocity)(q, dq)
+    return jnp.linalg.norm(v, axis=-1)
+
+
+def throw_distance(task: Task, x: Array) -> float:
+    """Throw distance (m) of the final state ``x`` of a throw task."""
+    return float(ThrowDistance(task.arm, task.shoulder_height_m)(x))

@@ -29,7 +29,7 @@ from jaxtyping import Array, ArrayLike
 
 from artmuscle.errors import InputError, check_range
 from artmuscle.model.arm import Arm, inverse_statics, static_equilibrium
-from artmuscle.model.joint import CoContraction, Independent, InputMap, linear_coefficients
+from artmuscle.model.joint import CoContraction, Independent, InputMap
 from artmuscle.ocp import (
     ExponentialStateBarrier,
     FunctionCost,
@@ -492,40 +492,3 @@ def _pumping_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, dt_s: 
             us = us.at[:, 2 * j + 1].set(mid - half * s)
     noise = 0.05 * jax.random.normal(jax.random.PRNGKey(seed), us.shape)
     return jnp.clip(us + noise, lo, hi)
-
-
-# ---------------------------------------------------------------------- analysis
-
-
-class Stiffness(eqx.Module):
-    """Stiffness profiles along a trajectory, ``(N+1, n)`` each, N m/rad.
-
-    Attributes:
-        linear: ``K3 (P1 + P2)`` (eq. 3.22).
-        full: ``-dT/dq`` of the full Tondu law at the actual angles and pressures.
-    """
-
-    linear: Array
-    full: Array
-
-
-def stiffness_profiles(arm: Arm, xs: Array) -> Stiffness:
-    """Both stiffness measures along the states ``xs (N+1, nx)`` (actual muscle pressures)."""
-    q, _, p, _ = arm.split_state(xs)
-    c = linear_coefficients(arm.joints)
-    pairs = p.reshape(p.shape[0], -1, 2)
-    linear = c.k3 * (pairs[..., 0] + pairs[..., 1])
-    full = jax.vmap(arm.stiffness)(q, p)
-    return Stiffness(linear=linear, full=full)
-
-
-def ee_speeds(arm: Arm, xs: Array) -> Array:
-    """Hand speed ``|v_ee|`` along ``xs``, ``(N+1,)``, m/s."""
-    q, dq, _, _ = arm.split_state(xs)
-    v = jax.vmap(arm.ee_velocity)(q, dq)
-    return jnp.linalg.norm(v, axis=-1)
-
-
-def throw_distance(task: Task, x: Array) -> float:
-    """Throw distance (m) of the final state ``x`` of a throw task."""
-    return float(ThrowDistance(task.arm, task.shoulder_height_m)(x))

@@ -14,8 +14,14 @@ import numpy as np
 
 from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import ProgressCallback, solve
-from artmuscle.tasks.metrics import judged_limits_rad, limit_violation_rad
-from artmuscle.tasks.problems import Stiffness, Task, ee_speeds, stiffness_profiles
+from artmuscle.tasks.metrics import (
+    Stiffness,
+    ee_speeds,
+    judged_limits_rad,
+    limit_violation_rad,
+    stiffness_profiles,
+)
+from artmuscle.tasks.problems import Task
 from artmuscle.tasks.registry import definition
 
 
