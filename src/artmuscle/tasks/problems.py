@@ -2,7 +2,8 @@
 
 Each factory returns a :class:`Task`: an :class:`~artmuscle.ocp.OptimalControlProblem`
 (named, weighted cost terms, horizon, control box, initial state) plus the input
-parametrisation and a default initial guess. No solver code lives here.
+parametrisation and a default initial guess. No solver code lives here; each task's name,
+metric and summary keys are declared once, in :mod:`artmuscle.tasks.registry`.
 
 Controls are in **bar** inside the problems (pressures in Pa would make ``Q_uu`` ~1e-10 and the
 regulariser meaningless); :class:`ControlledArm` multiplies by 1e5 before the arm sees them.
@@ -28,7 +29,7 @@ from jaxtyping import Array, ArrayLike
 
 from artmuscle.errors import InputError, check_range
 from artmuscle.model.arm import Arm, inverse_statics, static_equilibrium
-from artmuscle.model.joint import CoContraction, Independent, InputMap, linear_coefficients
+from artmuscle.model.joint import CoContraction, Independent, InputMap
 from artmuscle.ocp import (
     ExponentialStateBarrier,
     FunctionCost,
@@ -38,12 +39,10 @@ from artmuscle.ocp import (
     RK4Discretisation,
     WeightedSum,
 )
+from artmuscle.tasks.registry import THROW_LIMITS_RAD
 from artmuscle.units import PA_PER_BAR
 
 Case = Literal["co-contraction", "independent"]
-TASK_NAMES = ("reach", "max-joint-speed", "max-ee-speed", "throw", "kick")
-#: Thesis joint limits of the throwing task, rad ([-28.5, 114.6] deg).
-THROW_LIMITS_RAD = (math.radians(-28.5), math.radians(114.6))
 
 
 class ControlledArm(eqx.Module):
@@ -71,7 +70,7 @@ class Task(eqx.Module):
     """An optimal-control task on the arm.
 
     Attributes:
-        name: task name (static), one of :data:`TASK_NAMES`.
+        name: task name (static), its entry in :mod:`artmuscle.tasks.registry`.
         case: ``"co-contraction"`` (Case I) or ``"independent"`` (Case II) (static).
         ocp: the problem (controls in bar).
         plant: the arm with its input map.
@@ -505,49 +504,3 @@ def _pumping_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, dt_s: 
             us = us.at[:, 2 * j + 1].set(mid - half * s)
     noise = 0.05 * jax.random.normal(jax.random.PRNGKey(seed), us.shape)
     return jnp.clip(us + noise, lo, hi)
-
-
-def make_task(name: str, arm: Arm, **kwargs) -> Task:
-    """Build a task by its CLI name (``reach``, ``max-joint-speed``, ...)."""
-    factories = {"reach": reach, "max-joint-speed": max_joint_speed,
-                 "max-ee-speed": max_ee_speed, "throw": throw, "kick": kick}
-    if name not in factories:
-        raise InputError(f"task must be one of {', '.join(TASK_NAMES)}; got {name!r}")
-    return factories[name](arm, **kwargs)
-
-
-# ---------------------------------------------------------------------- analysis
-
-
-class Stiffness(eqx.Module):
-    """Stiffness profiles along a trajectory, ``(N+1, n)`` each, N m/rad.
-
-    Attributes:
-        linear: ``K3 (P1 + P2)`` (eq. 3.22).
-        full: ``-dT/dq`` of the full Tondu law at the actual angles and pressures.
-    """
-
-    linear: Array
-    full: Array
-
-
-def stiffness_profiles(arm: Arm, xs: Array) -> Stiffness:
-    """Both stiffness measures along the states ``xs (N+1, nx)`` (actual muscle pressures)."""
-    q, _, p, _ = arm.split_state(xs)
-    c = linear_coefficients(arm.joints)
-    pairs = p.reshape(p.shape[0], -1, 2)
-    linear = c.k3 * (pairs[..., 0] + pairs[..., 1])
-    full = jax.vmap(arm.stiffness)(q, p)
-    return Stiffness(linear=linear, full=full)
-
-
-def ee_speeds(arm: Arm, xs: Array) -> Array:
-    """Hand speed ``|v_ee|`` along ``xs``, ``(N+1,)``, m/s."""
-    q, dq, _, _ = arm.split_state(xs)
-    v = jax.vmap(arm.ee_velocity)(q, dq)
-    return jnp.linalg.norm(v, axis=-1)
-
-
-def throw_distance(task: Task, x: Array) -> float:
-    """Throw distance (m) of the final state ``x`` of a throw task."""
-    return float(ThrowDistance(task.arm, task.shoulder_height_m)(x))
