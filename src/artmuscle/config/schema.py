@@ -11,7 +11,7 @@ non-zero, and lengths and limits bounded (:data:`MAX_LENGTH_M`, :data:`MAX_LIMIT
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, get_args
+from typing import Annotated, Any, Literal, get_args
 
 import jax.numpy as jnp
 import numpy as np
@@ -34,6 +34,18 @@ MAX_LENGTH_M = 10.0
 MAX_LIMIT_DEG = 360.0
 #: Bound on a link's inertia about its COM (each diagonal entry), kg m^2.
 MAX_INERTIA_KG_M2 = 100.0
+#: Bound on a command pressure, bar (gauge).
+MAX_PRESSURE_BAR = 20.0
+
+#: A muscle volume law (:data:`artmuscle.model.muscle.VOLUME_LAWS`).
+VolumeLaw = Literal["eq_3_5", "author_code"]
+#: A rest contraction: a number below the muscle's eps_max, or ``"eps_max"`` itself (the
+#: author's antagonist, MODEL.md section 9: built at its maximum contraction).
+RestContraction = Annotated[float, Field(ge=-0.5, lt=1.0)] | Literal["eps_max"]
+#: A pressure bound, bar.
+PressureBar = Annotated[float, Field(ge=0.0, le=MAX_PRESSURE_BAR)]
+#: One joint's bound: one value for both muscles or ``[agonist, antagonist]``.
+JointPressureBar = PressureBar | Annotated[list[PressureBar], Field(min_length=2, max_length=2)]
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 #: A position: three finite coordinates within +-MAX_LENGTH_M.
@@ -88,6 +100,43 @@ class LinkConfig(_Strict):
         return np.diag(self.inertia_kg_m2)
 
 
+def _ordered_bounds(lo: float | list[float], hi: float | list[float]) -> None:
+    """ValueError unless every min_bar is below its max_bar (a number applies to all)."""
+    n = max(len(v) if isinstance(v, list) else 1 for v in (lo, hi))
+    los = lo if isinstance(lo, list) else [lo] * n
+    his = hi if isinstance(hi, list) else [hi] * n
+    if len(los) != len(his):
+        raise ValueError(f"min_bar and max_bar lists must have the same length, got "
+                         f"{len(los)} and {len(his)}")
+    for i, (a, b) in enumerate(zip(los, his, strict=True)):
+        if not a < b:
+            where = "" if n == 1 else f" (muscle {i})"
+            raise ValueError(f"min_bar must be below max_bar{where}, got min_bar = {a:g}, "
+                             f"max_bar = {b:g}")
+
+
+class PressureConfig(_Strict):
+    """Command bounds of eq. 3.26, bar (gauge): one value for every muscle, or a list with one
+    per muscle ordered like the pressures (``[agonist1, antagonist1, agonist2, ...]``)."""
+
+    min_bar: PressureBar | list[PressureBar] = Field(default=0.0)
+    max_bar: Annotated[float, Field(gt=0.0, le=MAX_PRESSURE_BAR)] | list[PressureBar] = \
+        Field(default=5.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> PressureConfig:
+        _ordered_bounds(self.min_bar, self.max_bar)
+        return self
+
+
+class JointPressureConfig(_Strict):
+    """One joint's command bounds, bar: one value for both muscles or ``[agonist,
+    antagonist]``; a bound left out is the robot's ``[pressure]`` one."""
+
+    min_bar: JointPressureBar | None = None
+    max_bar: JointPressureBar | None = None
+
+
 class JointConfig(_Strict):
     """One revolute joint driven by an antagonistic pair."""
 
@@ -102,8 +151,14 @@ class JointConfig(_Strict):
     coulomb_velocity_rad_s: float = Field(default=0.02, gt=0.0, le=10.0)
     limits_deg: Annotated[list[Annotated[float, Field(ge=-MAX_LIMIT_DEG, le=MAX_LIMIT_DEG)]],
                           Field(min_length=2, max_length=2)]
-    eps0_agonist: float = Field(default=0.1, ge=-0.5, lt=1.0)
-    eps0_antagonist: float = Field(default=0.1, ge=-0.5, lt=1.0)
+    eps0_agonist: RestContraction = Field(
+        default=0.1, description='eps10 at q = 0: a number in [-0.5, eps_max) or "eps_max"')
+    eps0_antagonist: RestContraction = Field(
+        default=0.1, description='eps20 at q = 0: a number in [-0.5, eps_max) or "eps_max"')
+    volume_law: VolumeLaw | None = Field(
+        default=None, description="this joint's muscle volume law; None: the robot's [muscle]")
+    pressure: JointPressureConfig | None = Field(
+        default=None, description="this joint's command bounds; None: the robot's [pressure]")
     muscle: MuscleConfig | None = Field(default=None, description="both muscles, if identical")
     agonist: MuscleConfig | None = None
     antagonist: MuscleConfig | None = None
@@ -122,10 +177,16 @@ class JointConfig(_Strict):
             raise ValueError(f"axis must be a non-zero vector (length > 1e-9), got {self.axis}")
         for side, m in (("agonist", self.agonist_muscle), ("antagonist", self.antagonist_muscle)):
             eps0 = self.eps0_agonist if side == "agonist" else self.eps0_antagonist
-            if eps0 >= m.eps_max:
+            if eps0 != "eps_max" and eps0 >= m.eps_max:
                 raise ValueError(f"eps0_{side} = {eps0:g} must be below the muscle's eps_max "
                                  f"= {m.eps_max:.3f}")
         return self
+
+    def eps0(self, side: str) -> float:
+        """The rest contraction of ``side`` ("agonist" / "antagonist"), ``eps_max`` resolved."""
+        eps0 = self.eps0_agonist if side == "agonist" else self.eps0_antagonist
+        m = self.agonist_muscle if side == "agonist" else self.antagonist_muscle
+        return m.eps_max if eps0 == "eps_max" else eps0
 
     @property
     def agonist_muscle(self) -> MuscleConfig:
@@ -136,18 +197,11 @@ class JointConfig(_Strict):
         return self.antagonist or self.muscle  # type: ignore[return-value]
 
 
-class PressureConfig(_Strict):
-    """Command bounds of eq. 3.26, bar (gauge)."""
+class MuscleDefaultsConfig(_Strict):
+    """Robot-wide muscle options (a joint's own ``volume_law`` overrides them)."""
 
-    min_bar: float = Field(default=0.0, ge=0.0, le=20.0)
-    max_bar: float = Field(default=5.0, gt=0.0, le=20.0)
-
-    @model_validator(mode="after")
-    def _ordered(self) -> PressureConfig:
-        if not self.min_bar < self.max_bar:
-            raise ValueError(f"min_bar must be below max_bar, got min_bar = {self.min_bar:g}, "
-                             f"max_bar = {self.max_bar:g}")
-        return self
+    volume_law: VolumeLaw = Field(
+        default="eq_3_5", description="eq_3_5 (thesis eq. 3.5) or author_code (MODEL.md s. 9)")
 
 
 class ValveConfig(_Strict):
@@ -170,6 +224,7 @@ class RobotConfig(_Strict):
     description: str = ""
     gravity_m_s2: float = Field(default=9.81, ge=0.0, le=100.0)
     pressure: PressureConfig = PressureConfig()
+    muscle: MuscleDefaultsConfig = MuscleDefaultsConfig()
     valve: ValveConfig = ValveConfig()
     end_effector: EndEffectorConfig
     joints: list[JointConfig] = Field(min_length=1, max_length=16)
@@ -180,7 +235,33 @@ class RobotConfig(_Strict):
         names = [j.name for j in self.joints]
         if len(set(names)) != len(names):
             raise ValueError(f"joint names must be unique, got {names}")
+        n_muscles = 2 * len(self.joints)
+        for key in ("min_bar", "max_bar"):
+            v = getattr(self.pressure, key)
+            if isinstance(v, list) and len(v) != n_muscles:
+                raise ValueError(f"pressure.{key} needs one value per muscle ({n_muscles}: "
+                                 f"agonist then antagonist of each joint), got {len(v)}")
+        _ordered_bounds(*self.muscle_pressure_bounds_bar())
         return self
+
+    def volume_laws(self) -> tuple[str, ...]:
+        """The volume law of each joint (its own, else the robot's ``[muscle]`` one)."""
+        return tuple(j.volume_law or self.muscle.volume_law for j in self.joints)
+
+    def muscle_pressure_bounds_bar(self) -> tuple[list[float], list[float]]:
+        """Per-muscle command bounds ``(min, max)``, each ``2n`` values in bar: a joint's
+        ``[joints.pressure]`` over the robot's ``[pressure]``."""
+        n_muscles = 2 * len(self.joints)
+        out = []
+        for key in ("min_bar", "max_bar"):
+            v = getattr(self.pressure, key)
+            vals = list(v) if isinstance(v, list) else [v] * n_muscles
+            for i, j in enumerate(self.joints):
+                own = None if j.pressure is None else getattr(j.pressure, key)
+                if own is not None:
+                    vals[2 * i:2 * i + 2] = own if isinstance(own, list) else [own, own]
+            out.append([float(x) for x in vals])
+        return out[0], out[1]
 
 
 def _is_union_tag(part: object) -> bool:
@@ -313,17 +394,23 @@ def to_arm(cfg: RobotConfig) -> Arm:
         agonist=muscles("agonist"), antagonist=muscles("antagonist"),
         pulley_radius_m=jnp.array([j.pulley_radius_m for j in js]),
         pulley_radius_slope_m_rad=jnp.array([j.pulley_radius_slope_m_rad for j in js]),
-        eps0_agonist=jnp.array([j.eps0_agonist for j in js]),
-        eps0_antagonist=jnp.array([j.eps0_antagonist for j in js]),
+        eps0_agonist=jnp.array([j.eps0("agonist") for j in js]),
+        eps0_antagonist=jnp.array([j.eps0("antagonist") for j in js]),
         damping_nms_rad=jnp.array([j.damping_nms_rad for j in js]),
         coulomb_friction_nm=jnp.array([j.coulomb_friction_nm for j in js]),
-        coulomb_velocity_rad_s=jnp.array([j.coulomb_velocity_rad_s for j in js]))
+        coulomb_velocity_rad_s=jnp.array([j.coulomb_velocity_rad_s for j in js]),
+        volume_law=cfg.volume_laws())
+    lo_bar, hi_bar = cfg.muscle_pressure_bounds_bar()
+    per_muscle = len(set(lo_bar)) > 1 or len(set(hi_bar)) > 1
     return Arm(
         chain=chain, joints=joints,
         valve=ValveParams(flow_constant_cm3_s=cfg.valve.flow_constant_cm3_s,
                           constant_wn_rad_s=cfg.valve.constant_wn_rad_s,
                           max_wn_rad_s=cfg.valve.max_wn_rad_s),
         joint_limits_rad=jnp.deg2rad(jnp.array([j.limits_deg for j in js])),
-        pressure_min_pa=cfg.pressure.min_bar * PA_PER_BAR,
-        pressure_max_pa=cfg.pressure.max_bar * PA_PER_BAR,
+        pressure_min_pa=min(lo_bar) * PA_PER_BAR,
+        pressure_max_pa=max(hi_bar) * PA_PER_BAR,
+        # the same bounds for every muscle stay two numbers (the arm is then unchanged)
+        muscle_pressure_min_pa=tuple(v * PA_PER_BAR for v in lo_bar) if per_muscle else None,
+        muscle_pressure_max_pa=tuple(v * PA_PER_BAR for v in hi_bar) if per_muscle else None,
         joint_names=tuple(j.name for j in js), name=cfg.name)

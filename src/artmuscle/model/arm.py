@@ -35,7 +35,6 @@ from artmuscle.model import joint as joint_mod
 from artmuscle.model.chain import Chain
 from artmuscle.model.imperfections import BraidFriction, Imperfections
 from artmuscle.model.joint import JointParams
-from artmuscle.model.muscle import volume
 from artmuscle.model.valve import ValveParams, natural_frequency, pressure_acceleration
 
 
@@ -47,12 +46,17 @@ class Arm(eqx.Module):
         joints: antagonistic-pair parameters with ``(n,)`` arrays.
         valve: pressure-dynamics parameters.
         joint_limits_rad: ``(n, 2)`` lower/upper joint limits, rad.
-        pressure_min_pa, pressure_max_pa: command bounds (3.26), Pa.
+        pressure_min_pa, pressure_max_pa: command bounds (3.26), Pa: the bounds of every
+            muscle, or with per-muscle bounds their envelope (lowest min, highest max).
         joint_names: one name per joint (static).
         name: the robot's name (static).
         imperfections: optional elements of a real arm (braid hysteresis, held joints,
             command delay, sensor offset; :mod:`artmuscle.model.imperfections`), ``None``:
             the thesis model alone.
+        muscle_pressure_min_pa, muscle_pressure_max_pa: per-muscle command bounds ``(2n,)``,
+            Pa, ordered like the pressures (static; ``None``: every muscle has
+            ``pressure_min_pa`` / ``pressure_max_pa``). The author's Case II demo bounds the
+            shoulder muscles to [0, 4] bar and the elbow's to [0, 5] bar (MODEL.md section 9).
     """
 
     chain: Chain
@@ -64,6 +68,8 @@ class Arm(eqx.Module):
     joint_names: tuple[str, ...] = eqx.field(static=True)
     name: str = eqx.field(static=True, default="arm")
     imperfections: Imperfections | None = None
+    muscle_pressure_min_pa: tuple[float, ...] | None = eqx.field(static=True, default=None)
+    muscle_pressure_max_pa: tuple[float, ...] | None = eqx.field(static=True, default=None)
 
     # ------------------------------------------------------------------ sizes and layout
     @property
@@ -93,9 +99,15 @@ class Arm(eqx.Module):
 
     @property
     def pressure_bounds_pa(self) -> tuple[Array, Array]:
-        """Box on the desired pressures ``(lower, upper)``, each ``(2n,)``, Pa."""
-        return (jnp.full(self.n_muscles, self.pressure_min_pa),
-                jnp.full(self.n_muscles, self.pressure_max_pa))
+        """Box on the desired pressures ``(lower, upper)``, each ``(2n,)``, Pa (per muscle
+        where :attr:`muscle_pressure_min_pa` / :attr:`muscle_pressure_max_pa` are given)."""
+        lo = (jnp.full(self.n_muscles, self.pressure_min_pa)
+              if self.muscle_pressure_min_pa is None
+              else jnp.asarray(self.muscle_pressure_min_pa, dtype=float))
+        hi = (jnp.full(self.n_muscles, self.pressure_max_pa)
+              if self.muscle_pressure_max_pa is None
+              else jnp.asarray(self.muscle_pressure_max_pa, dtype=float))
+        return lo, hi
 
     def split_state(self, x: Array) -> tuple[Array, Array, Array, Array]:
         """``(q, dq, P, dP)`` views of a state ``(..., 6n)`` (or ``(..., 8n)``)."""
@@ -135,10 +147,9 @@ class Arm(eqx.Module):
 
     # ------------------------------------------------------------------ muscle side
     def muscle_volumes(self, q: Array) -> Array:
-        """Muscle volumes ``(2n,)`` at joint angles ``q``, m^3 (eq. 3.5)."""
-        eps1, eps2 = joint_mod.contractions(q, self.joints)
-        v1 = volume(eps1, self.joints.agonist)
-        v2 = volume(eps2, self.joints.antagonist)
+        """Muscle volumes ``(2n,)`` at joint angles ``q``, m^3 (eq. 3.5, or the author's law
+        where ``joints.volume_law`` says so)."""
+        v1, v2 = joint_mod.muscle_volumes(q, self.joints)
         return jnp.stack([v1, v2], axis=-1).reshape(*q.shape[:-1], -1)
 
     def natural_frequencies(self, q: Array) -> Array:

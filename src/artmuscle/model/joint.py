@@ -22,9 +22,17 @@ import abc
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.model.muscle import MuscleParams, tondu_coefficients, tondu_force, tondu_force_per_pa
+from artmuscle.model.muscle import (
+    VOLUME_LAWS,
+    MuscleParams,
+    tondu_coefficients,
+    tondu_force,
+    tondu_force_per_pa,
+    volume,
+)
 
 
 class JointParams(eqx.Module):
@@ -40,6 +48,9 @@ class JointParams(eqx.Module):
         coulomb_friction_nm: dry (Coulomb) friction torque, N m (0 in the thesis model), applied
             smoothly as ``Tc tanh(dq / coulomb_velocity_rad_s)`` so that it stays differentiable.
         coulomb_velocity_rad_s: velocity scale of that smoothing, rad/s.
+        volume_law: the muscle volume law of each joint (static; one name of
+            :data:`~artmuscle.model.muscle.VOLUME_LAWS` for all joints, or a tuple with one per
+            joint): ``eq_3_5`` (thesis, default) or ``author_code`` (MODEL.md section 9).
     """
 
     agonist: MuscleParams
@@ -51,12 +62,21 @@ class JointParams(eqx.Module):
     damping_nms_rad: Array
     coulomb_friction_nm: Array
     coulomb_velocity_rad_s: Array
+    volume_law: str | tuple[str, ...] = eqx.field(static=True)
 
     def __init__(self, agonist: MuscleParams, antagonist: MuscleParams,
                  pulley_radius_m: ArrayLike, pulley_radius_slope_m_rad: ArrayLike = 0.0,
                  eps0_agonist: ArrayLike = 0.1, eps0_antagonist: ArrayLike = 0.1,
                  damping_nms_rad: ArrayLike = 0.0, coulomb_friction_nm: ArrayLike = 0.0,
-                 coulomb_velocity_rad_s: ArrayLike = 0.02):
+                 coulomb_velocity_rad_s: ArrayLike = 0.02,
+                 volume_law: str | tuple[str, ...] = "eq_3_5"):
+        laws = (volume_law,) if isinstance(volume_law, str) else tuple(volume_law)
+        bad = [law for law in laws if law not in VOLUME_LAWS]
+        if bad or not laws:
+            raise ValueError(f"volume_law must be one of {VOLUME_LAWS} (or one per joint), "
+                             f"got {volume_law!r}")
+        # one law for all joints is kept as a plain string
+        self.volume_law = laws[0] if len(set(laws)) == 1 else laws
         self.agonist = agonist
         self.antagonist = antagonist
         self.pulley_radius_m = jnp.asarray(pulley_radius_m, dtype=float)
@@ -103,6 +123,21 @@ def contraction_rates(q_rad: ArrayLike, dq_rad_s: ArrayLike, jp: JointParams
     r = moment_arm(q_rad, jp)
     dq = jnp.asarray(dq_rad_s)
     return r * dq / jp.agonist.rest_length_m, -r * dq / jp.antagonist.rest_length_m
+
+
+def muscle_volumes(q_rad: ArrayLike, jp: JointParams) -> tuple[Array, Array]:
+    """Volumes ``(V1, V2)`` of agonist and antagonist at ``q``, m^3, by each joint's law.
+
+    ``jp.volume_law`` picks :func:`~artmuscle.model.muscle.volume`'s law per joint (eq. 3.5 by
+    default, the author's code where the robot description says so).
+    """
+    eps1, eps2 = contractions(q_rad, jp)
+    if isinstance(jp.volume_law, str):
+        return (volume(eps1, jp.agonist, jp.volume_law),
+                volume(eps2, jp.antagonist, jp.volume_law))
+    author = np.array([law == "author_code" for law in jp.volume_law])
+    return tuple(jnp.where(author, volume(e, m, "author_code"), volume(e, m, "eq_3_5"))
+                 for e, m in ((eps1, jp.agonist), (eps2, jp.antagonist)))  # type: ignore
 
 
 def muscle_forces(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike,

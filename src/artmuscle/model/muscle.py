@@ -108,18 +108,34 @@ def radius(eps: ArrayLike, m: MuscleParams) -> Array:
     return m.rest_radius_m * jnp.sqrt(inner) / s
 
 
-def volume(eps: ArrayLike, m: MuscleParams) -> Array:
-    """Inner volume at contraction ``eps`` (thesis eq. 3.5), m^3: ``V = pi r^2 l``.
+#: The muscle volume laws a robot description may name (``volume_law``): ``eq_3_5`` is the
+#: thesis's eq. 3.5 (the default); ``author_code`` is the law of the thesis author's MATLAB
+#: (MODEL.md section 9), with which the thesis's simulated figures (e.g. Fig. 3.6) were made.
+VOLUME_LAWS = ("eq_3_5", "author_code")
 
+
+def volume(eps: ArrayLike, m: MuscleParams, law: str = "eq_3_5") -> Array:
+    """Inner volume at contraction ``eps``, m^3, by the volume law ``law`` (:data:`VOLUME_LAWS`).
+
+    ``eq_3_5`` (thesis eq. 3.5, ``V = pi r^2 l`` with the radius of eq. 3.4):
     ``V = pi r0^2 l0 (1 - eps) (1 - cos^2(alpha0) (1 - eps)^2) / sin^2(alpha0)``; at rest it is
     the cylinder ``pi r0^2 l0``. Stretched past ``l0 / cos(alpha0)`` the braid closes: the
     volume is clamped at 0 there.
+
+    ``author_code`` (the thesis author's code, MODEL.md section 9): the same with
+    ``(1 - cos^2(alpha0) eps^2)`` in place of ``(1 - cos^2(alpha0) (1 - eps)^2)``, so that its
+    rest volume is ``pi r0^2 l0 / sin^2(alpha0)`` (889 cm^3 for the author's shoulder muscle,
+    not the cylinder's 104 cm^3). Clamped at 0 likewise.
     """
+    if law not in VOLUME_LAWS:
+        raise ValueError(f"volume law must be one of {VOLUME_LAWS}, got {law!r}")
     c = jnp.cos(m.braid_angle_rad)
     s = jnp.sin(m.braid_angle_rad)
-    one_m = 1.0 - jnp.asarray(eps)
+    eps = jnp.asarray(eps)
+    one_m = 1.0 - eps
+    shape = one_m if law == "eq_3_5" else eps
     return (jnp.pi * m.rest_radius_m**2 * m.rest_length_m * one_m
-            * jnp.maximum(1.0 - c**2 * one_m**2, 0.0) / s**2)
+            * jnp.maximum(1.0 - c**2 * shape**2, 0.0) / s**2)
 
 
 def hill_force(velocity_m_s: ArrayLike, isometric_force_n: ArrayLike, a_h_n: ArrayLike,
