@@ -42,10 +42,10 @@ VolumeLaw = Literal["eq_3_5", "author_code"]
 #: A rest contraction: a number below the muscle's eps_max, or ``"eps_max"`` itself (the
 #: author's antagonist, MODEL.md section 9: built at its maximum contraction).
 RestContraction = Annotated[float, Field(ge=-0.5, lt=1.0)] | Literal["eps_max"]
-#: A pressure bound, bar.
+#: A lower pressure bound, bar.
 PressureBar = Annotated[float, Field(ge=0.0, le=MAX_PRESSURE_BAR)]
-#: One joint's bound: one value for both muscles or ``[agonist, antagonist]``.
-JointPressureBar = PressureBar | Annotated[list[PressureBar], Field(min_length=2, max_length=2)]
+#: An upper pressure bound, bar.
+MaxPressureBar = Annotated[float, Field(gt=0.0, le=MAX_PRESSURE_BAR)]
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 #: A position: three finite coordinates within +-MAX_LENGTH_M.
@@ -120,8 +120,7 @@ class PressureConfig(_Strict):
     per muscle ordered like the pressures (``[agonist1, antagonist1, agonist2, ...]``)."""
 
     min_bar: PressureBar | list[PressureBar] = Field(default=0.0)
-    max_bar: Annotated[float, Field(gt=0.0, le=MAX_PRESSURE_BAR)] | list[PressureBar] = \
-        Field(default=5.0)
+    max_bar: MaxPressureBar | list[MaxPressureBar] = Field(default=5.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> PressureConfig:
@@ -133,8 +132,10 @@ class JointPressureConfig(_Strict):
     """One joint's command bounds, bar: one value for both muscles or ``[agonist,
     antagonist]``; a bound left out is the robot's ``[pressure]`` one."""
 
-    min_bar: JointPressureBar | None = None
-    max_bar: JointPressureBar | None = None
+    min_bar: PressureBar | Annotated[list[PressureBar], Field(min_length=2, max_length=2)] \
+        | None = None
+    max_bar: MaxPressureBar \
+        | Annotated[list[MaxPressureBar], Field(min_length=2, max_length=2)] | None = None
 
 
 class JointConfig(_Strict):
