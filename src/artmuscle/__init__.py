@@ -94,7 +94,9 @@ def setup(x64: bool = True, compilation_cache: bool = True) -> None:
         try:
             cache_dir.mkdir(parents=True, exist_ok=True)
             jax.config.update("jax_compilation_cache_dir", str(cache_dir))
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-            jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+            # every program, however small or quick to compile: a warm run then loads
+            # them all (-1: no size floor; 0 would let JAX pick a backend default)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+            jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
         except OSError:  # read-only home: run without the cache
             pass

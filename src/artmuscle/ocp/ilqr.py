@@ -34,15 +34,15 @@ One iteration around the nominal ``(xs, us)`` (``xs (N+1, nx)``, ``us (N, nu)``)
 ``mu`` schedule (Tassa 2012): grow ``dmu = max(dmu f, f)``, ``mu = max(mu dmu, mu_min)``;
 shrink ``dmu = min(dmu / f, 1 / f)``, ``mu = mu dmu`` (0 once below ``mu_min``).
 
-The whole solve is one compiled program (a ``lax.while_loop`` over the jitted iteration);
-:func:`solve` is the timed, validated entry point and :func:`solve_traceable` the pure one
+The solve is a ``lax.while_loop`` over the jitted iteration; :func:`solve` is the timed,
+validated entry point (three cacheable programs: start, chunks of iterations with the
+progress reported between them, finish) and :func:`solve_traceable` the pure one
 (usable inside a user's ``jit``/``scan``, e.g. by MPC). ``mu`` is compared with the cost's
 curvature over a full control range: keep costs of order one or tune ``mu0``.
 """
 
 from __future__ import annotations
 
-import itertools
 import threading
 import time
 from collections.abc import Callable
@@ -437,19 +437,13 @@ def _forward(ocp: OptimalControlProblem, xs: Array, us: Array, bwd: _Backward,
     return xn, un, _finite_cost(ocp.trajectory_cost(xn, un), xn)
 
 
-def _emit_progress(cb_id: Any, it: Any, cost: Any, mu: Any, alpha: Any) -> None:
-    cb = _CALLBACKS.get(int(cb_id))
-    if cb is not None:
-        cb(int(it), float(cost), float(mu), float(alpha))
+def _zero_backward(N: int, nx: int, nu: int) -> _Backward:
+    return _Backward(K=jnp.zeros((N, nu, nx)), k=jnp.zeros((N, nu)), dv1=jnp.zeros(()),
+                     dv2=jnp.zeros(()), ok=jnp.array(False))
 
 
-_CALLBACKS: dict[int, ProgressCallback] = {}
-_CALLBACK_IDS = itertools.count()
-
-
-@eqx.debug.assert_max_traces(max_traces=None)
-def _solve_impl(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings,
-                progress_id: Array | None) -> Solution:
+def _initial_state(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings) -> _State:
+    """The iteration's state at the (clipped) guess, before its first linearisation."""
     N, nx, nu = ocp.N, ocp.nx, ocp.nu
     n_hist = st.max_iter + 1
     dtype = ocp.x0.dtype
@@ -461,15 +455,18 @@ def _solve_impl(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings,
         fx=jnp.zeros((N, nx, nx)), fu=jnp.zeros((N, nx, nu)), lx=jnp.zeros((N, nx)),
         lu=jnp.zeros((N, nu)), lxx=jnp.zeros((N, nx, nx)), luu=jnp.zeros((N, nu, nu)),
         lux=jnp.zeros((N, nu, nx)), vx=jnp.zeros(nx), vxx=jnp.zeros((nx, nx)))
-    zeros_bwd = _Backward(K=jnp.zeros((N, nu, nx)), k=jnp.zeros((N, nu)),
-                          dv1=jnp.zeros(()), dv2=jnp.zeros(()), ok=jnp.array(False))
-    finite0 = jnp.isfinite(J0)
-    s0 = _State(
-        xs=xs0, us=us0, cost=J0, der=zeros_der, bwd=zeros_bwd, mu=st.mu0,
+    return _State(
+        xs=xs0, us=us0, cost=J0, der=zeros_der, bwd=_zero_backward(N, nx, nu), mu=st.mu0,
         dmu=jnp.ones(()), it=jnp.zeros((), dtype=jnp.int32), fresh=jnp.array(True),
-        converged=jnp.array(False), small=jnp.array(False), done=~finite0,
+        converged=jnp.array(False), small=jnp.array(False), done=~jnp.isfinite(J0),
         cost_history=nan_hist.at[0].set(J0), mu_history=nan_hist.at[0].set(st.mu0),
         mu_factor_history=nan_hist.at[0].set(1.0), alpha_history=nan_hist)
+
+
+def _iteration(ocp: OptimalControlProblem, st: ILQRSettings) -> Callable[[_State], _State]:
+    """One iteration as ``state -> state`` (its first call only linearises at the guess)."""
+    dtype = ocp.x0.dtype
+    zeros_bwd = _zero_backward(ocp.N, ocp.nx, ocp.nu)
 
     def line_search(s: _State):
         def expected(a):
@@ -529,8 +526,6 @@ def _solve_impl(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings,
         converged = small & (mu <= st.mu_converged)
         it = jnp.where(s.fresh, s.it, s.it + 1)
         done = converged | (mu > st.mu_max) | (it >= st.max_iter)
-        if progress_id is not None:
-            jax.debug.callback(_emit_progress, progress_id, it, J, mu, alpha, ordered=True)
         alpha_rec = jnp.where(s.fresh, jnp.nan, alpha)
         return _State(
             xs=xs, us=us, cost=J, der=der, bwd=bwd, mu=mu, dmu=dmu, it=it,
@@ -539,13 +534,18 @@ def _solve_impl(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings,
             mu_factor_history=s.mu_factor_history.at[it].set(dmu),
             alpha_history=s.alpha_history.at[it].set(alpha_rec))
 
-    s = jax.lax.while_loop(lambda s: ~s.done, body, s0)
+    return body
+
+
+def _finish(s: _State, st: ILQRSettings) -> Solution:
+    """The :class:`Solution` of the final state (timing fields NaN)."""
+    finite0 = jnp.isfinite(s.cost_history[0])  # the guess's cost (inf when not finite)
     status = RESULTS.where(
         s.converged, RESULTS.successful,
         RESULTS.where(~finite0, RESULTS.nonfinite_initial_guess,
                       RESULTS.where(s.mu > st.mu_max, RESULTS.regularisation_exceeded,
                                     RESULTS.max_iterations_reached)))
-    nan = jnp.full((), jnp.nan, dtype=dtype)
+    nan = jnp.full((), jnp.nan, dtype=s.cost.dtype)
     return Solution(xs=s.xs, us=s.us, K=s.bwd.K, k=s.bwd.k, cost=s.cost,
                     cost_history=s.cost_history, mu_history=s.mu_history,
                     mu_factor_history=s.mu_factor_history, alpha_history=s.alpha_history,
@@ -554,7 +554,36 @@ def _solve_impl(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings,
                     solve_time_s=nan)
 
 
+def _solve_impl(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings) -> Solution:
+    s = jax.lax.while_loop(lambda s: ~s.done, _iteration(ocp, st),
+                           _initial_state(ocp, us0, st))
+    return _finish(s, st)
+
+
+@eqx.debug.assert_max_traces(max_traces=None)
+def _run_chunk(ocp: OptimalControlProblem, st: ILQRSettings, s: _State,
+               n_steps: Array) -> _State:
+    """At most ``n_steps`` (traced: one program for any chunk) iterations from ``s``."""
+    body = _iteration(ocp, st)
+
+    def cond(c: tuple[Array, _State]) -> Array:
+        return (~c[1].done) & (c[0] < n_steps)
+
+    def step(c: tuple[Array, _State]) -> tuple[Array, _State]:
+        return c[0] + 1, body(c[1])
+
+    return jax.lax.while_loop(cond, step, (jnp.zeros((), jnp.int32), s))[1]
+
+
+# The timed driver (:func:`solve`) runs the same iteration in three programs (start, chunks
+# of iterations, finish) and reports the progress from Python between the chunks: a program
+# with a host callback is never taken by JAX's persistent compilation cache, these are.
 _solve_jit = eqx.filter_jit(_solve_impl)
+_start_jit = eqx.filter_jit(_initial_state)
+_chunk_jit = eqx.filter_jit(_run_chunk)
+_finish_jit = eqx.filter_jit(_finish)
+#: Iterations per chunk when a progress callback is given (one host round-trip each).
+PROGRESS_CHUNK = 5
 
 
 def solve_traceable(ocp: OptimalControlProblem, us0: Float[Array, "N nu"],
@@ -564,14 +593,15 @@ def solve_traceable(ocp: OptimalControlProblem, us0: Float[Array, "N nu"],
     Usable inside a user's ``jit``/``vmap``/``scan`` (receding-horizon MPC, batches). The
     timing fields of the returned :class:`Solution` are NaN.
     """
-    return _solve_jit(ocp, us0, settings, None)
+    return _solve_jit(ocp, us0, settings)
 
 
 def default_guess(ocp: OptimalControlProblem) -> Float[Array, "N nu"]:
     """Default initial guess: the middle of the box (0 on an unbounded side), constant."""
-    lo, hi = ocp.u_lower, ocp.u_upper
-    mid = jnp.where(jnp.isfinite(lo) & jnp.isfinite(hi), 0.5 * (lo + hi), 0.0)
-    return jnp.broadcast_to(jnp.clip(mid, lo, hi), (ocp.N, ocp.nu))
+    lo, hi = np.asarray(ocp.u_lower), np.asarray(ocp.u_upper)  # numpy: no eager programs
+    with np.errstate(invalid="ignore"):
+        mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    return jnp.asarray(np.broadcast_to(np.clip(mid, lo, hi), (ocp.N, ocp.nu)))
 
 
 class _CompileClock:
@@ -592,6 +622,34 @@ class _CompileClock:
 
     def __exit__(self, *exc: object) -> None:
         jax.monitoring.unregister_event_duration_listener(self)
+
+
+def _run_driver(ocp: OptimalControlProblem, us0: np.ndarray, st: ILQRSettings,
+                callback: ProgressCallback | None) -> Solution:
+    """Run the solve's programs; between chunks, ``callback`` gets each new iteration."""
+    s = _start_jit(ocp, us0, st)
+    chunk = st.max_iter + 1 if callback is None else PROGRESS_CHUNK  # + 1: the first call
+    n_steps = np.asarray(chunk, dtype=np.int32)
+    reported = -1
+    while True:
+        s = _chunk_jit(ocp, st, s, n_steps)
+        if callback is not None:
+            reported = _report(callback, s, reported)
+        if callback is None or bool(s.done):
+            break
+    return jax.block_until_ready(_finish_jit(s, st))
+
+
+def _report(callback: ProgressCallback, s: _State, reported: int) -> int:
+    """Call ``callback(it, cost, mu, alpha)`` for the iterations after ``reported``."""
+    if bool(s.fresh):  # not even the guess linearised (a non-finite guess)
+        return reported
+    it = int(s.it)
+    cost, mu, alpha = (np.asarray(h) for h in (s.cost_history, s.mu_history,
+                                               s.alpha_history))
+    for i in range(reported + 1, it + 1):
+        callback(i, float(cost[i]), float(mu[i]), 0.0 if i == 0 else float(alpha[i]))
+    return it
 
 
 def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter: int = 100,
@@ -620,8 +678,9 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
             from the largest down; the first acceptable one is taken.
         qp_iters: projected-Newton iterations of each box QP (static).
         regularisation: ``"control"`` (``Q_uu + mu D``) or ``"state"`` (``V_xx + mu I``).
-        callback: ``callback(iteration, cost, mu, alpha)`` called from inside the compiled
-            loop after every iteration (for a progress display); iteration 0 is the guess.
+        callback: ``callback(iteration, cost, mu, alpha)`` called for every iteration in
+            order (for a progress display); iteration 0 is the guess. The iterations run
+            in compiled chunks of :data:`PROGRESS_CHUNK` and are reported after each chunk.
         throw: raise :class:`SolverError` if the solve did not converge (default: return the
             best iterate with ``converged=False`` and the reason in ``status``).
 
@@ -640,28 +699,15 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
                             regularisation=regularisation)
     if us0 is None:
         us0 = default_guess(ocp)
-    us0 = jnp.asarray(us0, dtype=ocp.x0.dtype)
+    us0 = np.asarray(us0, dtype=ocp.x0.dtype)  # checked on the host: no eager programs
     if us0.shape != (ocp.N, ocp.nu):
         raise InputError(f"us0 must have shape (N, nu) = {(ocp.N, ocp.nu)}; got {us0.shape}")
-    if not bool(jnp.all(jnp.isfinite(us0))):
+    if not np.all(np.isfinite(us0)):
         raise InputError("us0 must be finite; it contains NaN or inf")
-    cb_id = None
-    key = None
-    if callback is not None:
-        key = next(_CALLBACK_IDS)
-        _CALLBACKS[key] = callback
-        cb_id = jnp.asarray(key, dtype=jnp.int32)
-    try:
-        with _CompileClock() as clock:
-            t0 = time.perf_counter()
-            sol = _solve_jit(ocp, us0, settings, cb_id)
-            sol = jax.block_until_ready(sol)
-            if callback is not None:
-                jax.effects_barrier()
-            wall = time.perf_counter() - t0
-    finally:
-        if key is not None:
-            _CALLBACKS.pop(key, None)
+    with _CompileClock() as clock:
+        t0 = time.perf_counter()
+        sol = _run_driver(ocp, us0, settings, callback)
+        wall = time.perf_counter() - t0
     compile_s = min(clock.total_s, wall)
     sol = eqx.tree_at(lambda s: (s.compile_time_s, s.solve_time_s), sol,
                       (jnp.asarray(compile_s), jnp.asarray(wall - compile_s)))
