@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -33,7 +34,7 @@ def test_gif_has_a_frame_per_step_and_flight_point_and_they_change(tmp_path):
     assert frames[0].size == (600, 450)
     # the arm moves, the ball flies: consecutive frames differ
     changed = [ImageChops.difference(a, b).getbbox() is not None
-               for a, b in zip(frames, frames[1:], strict=False)]
+               for a, b in itertools.pairwise(frames)]
     assert all(changed)
     # the arm's blue and the ball's red are drawn
     colours = {c for _, c in frames[5].getcolors(maxcolors=64)}

@@ -212,12 +212,12 @@ def test_no_recompile_for_new_x0_us0_or_rebuilt_problem(pendulum_solution):
     # warm up here: the suite may clear JAX's caches between tests (conftest.py), which
     # drops the fixture's compiled solve
     ilqr.solve(ocp, 0.3 * jnp.ones((ocp.N, 1)), max_iter=200)
-    before = eqx.debug.get_num_traces(ilqr._solve_impl)
+    before = eqx.debug.get_num_traces(ilqr._run_chunk)
     ocp2 = eqx.tree_at(lambda o: o.x0, ocp, jnp.array([0.2, -0.1]))
     s2 = ilqr.solve(ocp2, 0.3 * jnp.ones((ocp.N, 1)), max_iter=200)
     s3 = ilqr.solve(_pendulum_problem(x0=(-0.1, 0.0), torque_nm=2.4),
                     -0.4 * jnp.ones((ocp.N, 1)), max_iter=200)
-    assert eqx.debug.get_num_traces(ilqr._solve_impl) == before
+    assert eqx.debug.get_num_traces(ilqr._run_chunk) == before
     assert float(s2.compile_time_s) < 0.5 and float(s3.compile_time_s) < 0.5
     assert np.isfinite(float(s2.cost)) and np.isfinite(float(s3.cost))
 
@@ -362,3 +362,20 @@ def test_skipping_the_last_relinearisation_keeps_the_iterates():
     assert not np.array_equal(np.asarray(lean.K), np.asarray(full.K))
     one = ilqr.solve_traceable(ocp, us0, ilqr.ILQRSettings(2))
     np.testing.assert_array_equal(np.asarray(lean.K), np.asarray(one.K))
+
+
+def test_chunked_driver_matches_the_one_program_solve():
+    # solve() runs start / chunks / finish (progress between chunks); solve_traceable one
+    # while loop: the same iterates, with or without a callback
+    ocp = _pendulum_problem()
+    us0 = 0.5 * jnp.ones((ocp.N, 1))
+    seen = []
+    chunked = ilqr.solve(ocp, us0, max_iter=12, callback=lambda *a: seen.append(a))
+    assert len(seen) == 13 > ilqr.PROGRESS_CHUNK  # the guess and 12 iterations, 3 chunks
+    plain = ilqr.solve(ocp, us0, max_iter=12)
+    one = ilqr.solve_traceable(ocp, us0, ilqr.ILQRSettings(12))
+    for sol in (plain, one):
+        for field in ("us", "cost_history", "mu_history", "alpha_history", "K"):
+            np.testing.assert_array_equal(getattr(chunked, field), getattr(sol, field))
+        assert int(sol.iterations) == int(chunked.iterations)
+        assert sol.status == chunked.status

@@ -7,7 +7,10 @@ simulate.rollout_adaptive (re-check on the adaptive integrator) -> figures + GIF
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+import equinox as eqx
+import jax
 import numpy as np
 
 from artmuscle import tasks
@@ -35,6 +38,21 @@ def count_swings(q: np.ndarray, min_amplitude_rad: float = 0.05) -> int:
             extreme = v
             reversals += 1
     return reversals
+
+
+@eqx.filter_jit
+def _geometry(arm: Any, xs: Any, n: int) -> tuple[Any, Any, Any]:
+    points = jax.vmap(lambda q: chain_mod.forward_kinematics(arm.chain, q))(xs[:, :n])
+    q, dq = xs[-1, :n], xs[-1, n:2 * n]
+    return points, arm.ee_position(q), arm.ee_velocity(q, dq)
+
+
+def _release_geometry(arm: Any, xs: Any, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint origins and hand ``(N+1, n+1, 3)`` along the states ``xs`` of the ``n``-joint
+    ``arm``, and the hand's position and velocity at the end (m, m/s), as one compiled
+    program (taken by the persistent cache, where eager calls were dozens of small ones)."""
+    points, p0, v0 = _geometry(arm, xs, n)
+    return np.asarray(points), np.asarray(p0), np.asarray(v0)
 
 
 def run_demo(out_dir: Path, robot: str = "thesis_arm_2dof", seed: int = 0,
@@ -72,14 +90,7 @@ def run_demo(out_dir: Path, robot: str = "thesis_arm_2dof", seed: int = 0,
                               limits_rad=outcome.limits_rad()),
     }
     if animate:
-        import jax
-
-        qs = sol.xs[:, :arm.n_joints]
-        points = np.asarray(jax.vmap(lambda q: chain_mod.forward_kinematics(task.arm.chain, q))(
-            qs))
-        q_end, dq_end = sol.xs[-1, :arm.n_joints], sol.xs[-1, arm.n_joints:2 * arm.n_joints]
-        p0 = np.asarray(task.arm.ee_position(q_end))
-        v0 = np.asarray(task.arm.ee_velocity(q_end, dq_end))
+        points, p0, v0 = _release_geometry(task.arm, sol.xs, arm.n_joints)
         floor = -task.shoulder_height_m
         flight = ballistic_path(p0, v0, floor, g=-float(task.arm.chain.gravity_m_s2[2]))
         files["animation_gif"] = animate_arm(
