@@ -4,6 +4,13 @@ Two subprocesses run the same small ``artmuscle task`` with the cache on
 (``ARTMUSCLE_COMPILE_CACHE=1``) in a shared temporary ``XDG_CACHE_HOME``; each counts, with
 ``jax.monitoring`` listeners, the programs it lowered for XLA and how many the persistent
 cache answered. The first fills the cache; the second must load all but a handful.
+
+Measured (2-core machine): ``task reach`` compiles 166 programs cold (169 lowered, most of
+them eager operations in the task's construction and post-processing) and 0 warm: the
+solver's progress is reported between compiled chunks of iterations, so no program holds a
+host callback, and ``artmuscle.setup`` caches programs however small or quick. ``demo``
+still compiles one program warm: the adaptive re-check (``simulate._adaptive``), whose
+diffrax solve holds a host callback that JAX's persistent cache refuses.
 """
 
 from __future__ import annotations
@@ -42,8 +49,9 @@ finally:
         json.dump(counts, f)
 """
 
-#: Programs a warm process may still compile (see the module docstring of the test).
-MAX_WARM_COMPILES = 5
+#: Programs a warm process may still compile (0 measured; slack for a JAX that splits or
+#: adds a helper program).
+MAX_WARM_COMPILES = 3
 
 
 def _run(tmp: Path, tag: str, args: list[str]) -> dict:
