@@ -36,6 +36,11 @@ MAX_LIMIT_DEG = 360.0
 MAX_INERTIA_KG_M2 = 100.0
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+#: Bound on a valve set's identified command delay, s.
+MAX_DELAY_S = 10.0
+#: Bound on a joint's identified angle-sensor offset, rad.
+MAX_ANGLE_OFFSET_RAD = math.pi
+
 #: A position: three finite coordinates within +-MAX_LENGTH_M.
 Position3 = Annotated[list[Annotated[float, Field(ge=-MAX_LENGTH_M, le=MAX_LENGTH_M)]],
                      Field(min_length=3, max_length=3)]
@@ -104,6 +109,10 @@ class JointConfig(_Strict):
                           Field(min_length=2, max_length=2)]
     eps0_agonist: float = Field(default=0.1, ge=-0.5, lt=1.0)
     eps0_antagonist: float = Field(default=0.1, ge=-0.5, lt=1.0)
+    angle_offset_rad: float = Field(default=0.0, ge=-MAX_ANGLE_OFFSET_RAD,
+                                    le=MAX_ANGLE_OFFSET_RAD,
+                                    description="angle-sensor offset: q_measured = q + offset, "
+                                                "rad (identified; 0: none)")
     muscle: MuscleConfig | None = Field(default=None, description="both muscles, if identical")
     agonist: MuscleConfig | None = None
     antagonist: MuscleConfig | None = None
@@ -156,6 +165,9 @@ class ValveConfig(_Strict):
     flow_constant_cm3_s: float = Field(default=380.0, gt=0.0, le=1.0e6)
     constant_wn_rad_s: float | None = Field(default=None, gt=0.0, le=1.0e4)
     max_wn_rad_s: float = Field(default=100.0, gt=0.0, le=1.0e4)
+    delay_s: float = Field(default=0.0, ge=0.0, le=MAX_DELAY_S,
+                           description="pure delay of the commands of this valve set, s "
+                                       "(identified; 0: none)")
 
 
 class EndEffectorConfig(_Strict):
@@ -318,7 +330,7 @@ def to_arm(cfg: RobotConfig) -> Arm:
         damping_nms_rad=jnp.array([j.damping_nms_rad for j in js]),
         coulomb_friction_nm=jnp.array([j.coulomb_friction_nm for j in js]),
         coulomb_velocity_rad_s=jnp.array([j.coulomb_velocity_rad_s for j in js]))
-    return Arm(
+    arm = Arm(
         chain=chain, joints=joints,
         valve=ValveParams(flow_constant_cm3_s=cfg.valve.flow_constant_cm3_s,
                           constant_wn_rad_s=cfg.valve.constant_wn_rad_s,
@@ -327,3 +339,14 @@ def to_arm(cfg: RobotConfig) -> Arm:
         pressure_min_pa=cfg.pressure.min_bar * PA_PER_BAR,
         pressure_max_pa=cfg.pressure.max_bar * PA_PER_BAR,
         joint_names=tuple(j.name for j in js), name=cfg.name)
+    return _with_experiment_maps(arm, cfg)
+
+
+def _with_experiment_maps(arm: Arm, cfg: RobotConfig) -> Arm:
+    """``arm`` with the description's command delay and sensor offsets as
+    :class:`~artmuscle.model.imperfections.Imperfections`; unchanged (none) when all are 0."""
+    offsets = [j.angle_offset_rad for j in cfg.joints]
+    if cfg.valve.delay_s == 0.0 and not any(offsets):
+        return arm
+    return arm.with_imperfections(command_delay_s=jnp.asarray(cfg.valve.delay_s),
+                                  angle_offset_rad=jnp.asarray(offsets))

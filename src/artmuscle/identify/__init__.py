@@ -5,7 +5,8 @@
 - :mod:`~artmuscle.identify.model`: the free parameters in the arm model, the logs as arrays,
   the batched simulation.
 - :mod:`~artmuscle.identify.fit`: simulation-error fit (Levenberg-Marquardt, several starts,
-  files batched), fit percent, RMS error, identifiability.
+  files batched), fit percent, RMS error, identifiability; :func:`predict` simulates a robot
+  as it is on logs (``artmuscle predict``).
 - :mod:`~artmuscle.identify.report`: overlay plots (thesis Fig 5.3), the fitted robot as TOML,
   the JSON summary with the hysteresis caveat.
 """
@@ -15,6 +16,7 @@ from artmuscle.identify.fit import (
     evaluate,
     fit_percent,
     identify,
+    predict,
     rms_error,
 )
 from artmuscle.identify.params import ParamSpec, free_parameters
@@ -29,6 +31,7 @@ __all__ = [
     "free_parameters",
     "identify",
     "parse_log_argument",
+    "predict",
     "read_log",
     "rms_error",
     "write_native_log",

@@ -57,7 +57,7 @@ from artmuscle.model.arm import Arm
 __all__ = ["FileResult", "FitData", "Identifiability", "Identification", "Structure",
            "apply_parameters", "default_substeps", "default_valve_law", "delayed_commands",
            "evaluate", "fit_percent", "held_dynamics", "identifiability", "identify",
-           "prepare_data", "rms_error", "simulate_file", "simulate_outputs",
+           "predict", "prepare_data", "rms_error", "simulate_file", "simulate_outputs",
            "values_from_theta"]
 
 
@@ -267,6 +267,30 @@ def evaluate(base: Arm, structure: Structure, values: np.ndarray,
     yhat = np.asarray(simulate_outputs_jit(base, structure, jnp.asarray(values), data))
     return tuple(_score(log, np.asarray(data.y_rad[f, :log.n_samples]),
                         yhat[f, :log.n_samples]) for f, log in enumerate(logs))
+
+
+def predict(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...], *,
+            hold_rad: dict[int, float] | None = None, substeps: int | None = None
+            ) -> tuple[FileResult, ...]:
+    """Simulate ``arm`` as it is (no fitting) from each log's measured initial state under
+    its logged commands, and score it (fit percent, RMS) on its window.
+
+    ``arm``'s own command delay and sensor offsets apply (a robot written by
+    :func:`artmuscle.identify.report.fitted_config`); the joints not in ``moving`` are held
+    (``hold_rad``, default the logged mean). This is the simulation the fit scored, so a
+    fitted robot predicts the fitted windows at the fit's own fit percent.
+
+    Raises:
+        InputError: no logs, no moving joint, signals missing (see :func:`prepare_data`).
+    """
+    if not logs:
+        raise InputError("predict: give at least one log")
+    if not moving:
+        raise InputError("predict: no joint to predict")
+    sub = default_substeps(min(log.dt_s for log in logs)) if substeps is None else substeps
+    structure = Structure(moving=tuple(moving), specs=(), valve_law=default_valve_law(arm, ()),
+                          substeps=int(sub))
+    return evaluate(arm, structure, np.zeros(0), logs, hold_rad)
 
 
 def _score(log: MotionLog, y: np.ndarray, yhat: np.ndarray) -> FileResult:

@@ -95,10 +95,13 @@ def values_from_theta(structure: Structure, theta: Array) -> Array:
 
 def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     """The base robot with the free parameter ``values`` ``(p,)`` (SI) put in: the model of
-    the experiment, its delay, angle offsets and held joints in ``imperfections``."""
+    the experiment, its delay, angle offsets and held joints in ``imperfections`` (a delay or
+    offset not fitted keeps the base robot's, ``[valve] delay_s`` / ``angle_offset_rad``)."""
     arm = base
-    delay = jnp.asarray(0.0)
-    offsets = jnp.zeros(base.n_joints)
+    imp = base.imperfections
+    delay = jnp.asarray(0.0) if imp is None else jnp.asarray(imp.command_delay_s)
+    offsets = (jnp.zeros(base.n_joints) if imp is None
+               else jnp.broadcast_to(imp.angle_offset_rad, (base.n_joints,)))
     valve_value = None
     for i, s in enumerate(structure.specs):
         v = values[i]

@@ -81,8 +81,12 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return float(np.asarray(jp.antagonist.k)[j])
     if kind in ("inertia_scale", "com_scale"):
         return 1.0
-    if kind in ("angle_offset_rad", "delay_s"):
-        return 0.0
+    imp = arm.imperfections
+    if kind == "angle_offset_rad":
+        return 0.0 if imp is None else float(np.broadcast_to(
+            np.asarray(imp.angle_offset_rad), (arm.n_joints,))[j])
+    if kind == "delay_s":
+        return 0.0 if imp is None else float(imp.command_delay_s)
     if kind == "valve.flow_constant_m3_s":
         return arm.valve.flow_constant_cm3_s * 1.0e-6
     if kind == "valve.constant_wn_rad_s":
@@ -132,8 +136,8 @@ def _make_spec(arm: Arm, name: str, kind: str, j: int, moving: tuple[int, ...],
                 from None
         if not hi > lo:
             raise InputError(f"--free {name}: upper bound {hi:g} must exceed lower {lo:g}")
-    if kind == "delay_s":
-        start = 0.01
+    if kind == "delay_s" and start == 0.0:
+        start = 0.01  # a robot without a delay: start the fit off zero
     start = float(np.clip(start, lo, hi))
     if kind in ("delay_s", "angle_offset_rad") or abs(start) < 1e-9:
         scale = _TYPICAL.get(kind, 1.0)

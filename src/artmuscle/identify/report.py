@@ -5,7 +5,9 @@
 - :func:`overlay_plot`: measured (green) and simulated (red) angles of every log, as thesis
   Fig 5.3 compares the elbow's step response with the model's.
 - :func:`fitted_config` / :func:`to_toml`: the base robot description with the fitted values
-  (identifiable ones only), written back as a TOML file that ``load_robot(path)`` accepts.
+  (all of them, as fitted together; delay and sensor offsets included), written back as a
+  TOML file that ``load_robot(path)`` accepts and ``artmuscle predict`` simulates as the fit
+  did.
 
 The model has no hysteresis (thesis 5.4 names it as the model's main missing effect): every
 report carries :data:`HYSTERESIS_CAVEAT`.
@@ -75,23 +77,28 @@ def summary(res: Identification, robot_config: str | None = None,
 
 # ----------------------------------------------------------------------------- robot TOML
 def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None) -> dict:
-    """The base description ``cfg`` with the confident fitted values, as a plain dict.
+    """The base description ``cfg`` with the fitted values, as a plain dict.
 
-    Unidentifiable parameters keep the base values. The delay and the angle offsets are not
-    part of a robot description: they are recorded in ``notes``. The result is validated.
+    Exactly the model that was fitted: every free parameter takes its jointly fitted value,
+    the unidentifiable ones too (said in ``notes``; resetting one alone to its base value
+    would write a combination that was never fitted together). The command delay goes to
+    ``[valve] delay_s``, the sensor offsets to ``[[joints]] angle_offset_rad``. The result is
+    validated.
     """
     data = cfg.model_dump(mode="python")
-    values = res.confident_values()
     notes = list(data.get("notes", []))
-    notes.append(f"Identified from logs by artmuscle identify (base {cfg.name!r}).")
-    for spec, v, ok in zip(res.structure.specs, values, res.identifiability.identifiable,
-                           strict=True):
+    notes.append(f"Identified from logs by artmuscle identify (base {cfg.name!r}); every "
+                 f"fitted value written as fitted together.")
+    rel_std = res.identifiability.relative_std
+    for i, (spec, v, ok) in enumerate(zip(res.structure.specs, res.values,
+                                          res.identifiability.identifiable, strict=True)):
         v = float(v)
         if not ok:
-            notes.append(f"{spec.name}: not identifiable from the logs, kept at {v:g}.")
-            continue
+            notes.append(f"{spec.name} = {v:.6g}: not identifiable from the logs (relative "
+                         f"std {float(rel_std[i]):.3g}); written as fitted jointly with the "
+                         f"others.")
         if spec.kind == "delay_s":
-            notes.append(f"Identified command delay: {v:.6g} s (not part of the model).")
+            data["valve"]["delay_s"] = v
             continue
         if spec.kind == "valve.flow_constant_m3_s":
             data["valve"]["flow_constant_cm3_s"] = v * 1.0e6
@@ -105,8 +112,7 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
                          "eps0_antagonist"):
             joint[spec.kind] = v
         elif spec.kind == "angle_offset_rad":
-            notes.append(f"Identified angle-sensor offset of {joint['name']!r}: {v:.6g} rad "
-                         f"(q_measured = q_model + offset).")
+            joint["angle_offset_rad"] = v
         elif spec.kind in ("k", "k_agonist", "k_antagonist"):
             if joint.get("muscle") is not None and spec.kind != "k":
                 joint["agonist"] = dict(joint["muscle"])
