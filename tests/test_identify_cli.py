@@ -68,11 +68,14 @@ def test_foreign_log_round_trips_to_the_native_result(logs):
     d, native, foreign = logs
     runner = CliRunner()
     out = d / "out"
-    r1 = runner.invoke(app, ["identify", str(native), *COMMON, "--out", str(out),
-                             "--holdout", f"{native}@1.0:2.9"])
+    # trained on the first step, the second held out (a held-out window never overlaps a
+    # training one)
+    train, held = f"{native}@0:1.6", f"{native}@1.6:2.99"
+    r1 = runner.invoke(app, ["identify", train, *COMMON, "--out", str(out),
+                             "--holdout", held])
     assert r1.exit_code == 0, r1.output
     doc1 = _json(r1)
-    r2 = runner.invoke(app, ["identify", str(foreign), *COMMON, *FOREIGN_ARGS])
+    r2 = runner.invoke(app, ["identify", f"{foreign}@0:1.6", *COMMON, *FOREIGN_ARGS])
     assert r2.exit_code == 0, r2.output
     doc2 = _json(r2)
     for key in ("parameters", "fit_percent", "holdout_fit_percent", "rms_error_rad",
@@ -81,9 +84,9 @@ def test_foreign_log_round_trips_to_the_native_result(logs):
     for name, v in doc1["parameters"].items():
         assert doc2["parameters"][name] == pytest.approx(v, rel=1e-6)
     assert doc1["parameters"]["elbow.damping_nms_rad"] == pytest.approx(0.96, rel=0.05)
-    assert list(doc1["fit_percent"]) == [str(native)]
-    assert doc1["fit_percent"][str(native)] == pytest.approx(doc2["fit_percent"][str(foreign)])
-    assert doc1["holdout_fit_percent"][f"{native}@1.0:2.9"] > 90.0
+    assert list(doc1["fit_percent"]) == [train]
+    assert doc1["fit_percent"][train] == pytest.approx(doc2["fit_percent"][f"{foreign}@0:1.6"])
+    assert doc1["holdout_fit_percent"][held] > 90.0
     # outputs: a robot TOML the CLI accepts, overlay plots
     fitted = load_robot(doc1["robot_config"])
     assert float(fitted.joints.damping_nms_rad[1]) == pytest.approx(
