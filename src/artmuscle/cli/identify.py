@@ -3,7 +3,12 @@
     artmuscle identify LOG.csv [LOG.csv ...] [--robot BASE] [--joint NAME]
         [--hold NAME=ANGLE_RAD] [--free PARAM,...] [--map SIGNAL=COLUMN ...]
         [--time-col COL | --time-col-of SIGNAL=COLUMN ...] [--time-unit s|ms|us|ns]
-        [--max-samples N] [--topic /joint_states] [--holdout LOG.csv ...] [--out DIR] [--json]
+        [--max-samples N] [--topic /joint_states] [--holdout LOG.csv [--holdout LOG.csv ...]]
+        [--out DIR] [--json]
+
+``--holdout`` takes one log per flag; a log right after ``--holdout LOG`` (which would be
+fitted as a training log) and a held-out log that is also trained on (same file, overlapping
+windows) are refused with exit 2.
 
 A log may be a ROS log (``.bag``, ``.mcap``, ``.db3`` or a rosbag2 folder; optional extra
 ``ros``): ``--topic`` names its ``sensor_msgs/JointState`` topic and ``--map q2_rad=EF`` /
@@ -15,8 +20,9 @@ unidentifiable), ``fit_percent`` and ``holdout_fit_percent`` (log argument -> %)
 ``rms_error_rad``, ``iterations``, ``robot_config`` (the written TOML, with ``--out``) and
 details (``identifiability``, ``unidentifiable``, ``hysteresis_caveat``, ``decimated``: log
 argument -> factor and sample counts of the logs thinned to ``--max-samples``). With ``--out``:
-``robot.toml`` (the fitted robot, accepted by ``--robot``), ``fit_overlay.png``,
-``holdout_overlay.png`` and ``identify.json``.
+``robot.toml`` (the fitted robot, every value as fitted together, ``[valve] delay_s`` and
+``angle_offset_rad`` included: ``artmuscle predict --robot`` reproduces the fit),
+``fit_overlay.png``, ``holdout_overlay.png`` and ``identify.json``.
 """
 
 from __future__ import annotations
