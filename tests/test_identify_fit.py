@@ -192,6 +192,13 @@ def test_constant_input_makes_valve_and_delay_unidentifiable(arm, tmp_path):
     assert sens["delay_s"] < 1e-9
     assert not ident["valve.flow_constant_m3_s"]
     assert params["valve.flow_constant_m3_s"] is None
-    # unidentifiable values stay at the base robot in the written config
+    # the written config is the jointly fitted model, unidentifiable values included (here
+    # the insensitive ones did not move from the base), each named in the notes
     data = fitted_config(robot_config("thesis_arm_2dof"), res)
-    assert data["valve"]["flow_constant_cm3_s"] == 380.0
+    fitted = dict(zip(res.names, res.values, strict=True))
+    assert data["valve"]["flow_constant_cm3_s"] == pytest.approx(
+        fitted["valve.flow_constant_m3_s"] * 1e6, rel=1e-12)
+    assert data["valve"]["flow_constant_cm3_s"] == pytest.approx(380.0, rel=1e-9)
+    assert data["valve"]["delay_s"] == fitted["delay_s"]
+    assert data["joints"][ELBOW]["damping_nms_rad"] == fitted["elbow.damping_nms_rad"]
+    assert any(n.startswith("delay_s") and "not identifiable" in n for n in data["notes"])
