@@ -48,6 +48,11 @@ PressureBar = Annotated[float, Field(ge=0.0, le=MAX_PRESSURE_BAR)]
 MaxPressureBar = Annotated[float, Field(gt=0.0, le=MAX_PRESSURE_BAR)]
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+#: Bound on a valve set's identified command delay, s.
+MAX_DELAY_S = 10.0
+#: Bound on a joint's identified angle-sensor offset, rad.
+MAX_ANGLE_OFFSET_RAD = math.pi
+
 #: A position: three finite coordinates within +-MAX_LENGTH_M.
 Position3 = Annotated[list[Annotated[float, Field(ge=-MAX_LENGTH_M, le=MAX_LENGTH_M)]],
                      Field(min_length=3, max_length=3)]
@@ -160,6 +165,10 @@ class JointConfig(_Strict):
         default=None, description="this joint's muscle volume law; None: the robot's [muscle]")
     pressure: JointPressureConfig | None = Field(
         default=None, description="this joint's command bounds; None: the robot's [pressure]")
+    angle_offset_rad: float = Field(default=0.0, ge=-MAX_ANGLE_OFFSET_RAD,
+                                    le=MAX_ANGLE_OFFSET_RAD,
+                                    description="angle-sensor offset: q_measured = q + offset, "
+                                                "rad (identified; 0: none)")
     muscle: MuscleConfig | None = Field(default=None, description="both muscles, if identical")
     agonist: MuscleConfig | None = None
     antagonist: MuscleConfig | None = None
@@ -211,6 +220,9 @@ class ValveConfig(_Strict):
     flow_constant_cm3_s: float = Field(default=380.0, gt=0.0, le=1.0e6)
     constant_wn_rad_s: float | None = Field(default=None, gt=0.0, le=1.0e4)
     max_wn_rad_s: float = Field(default=100.0, gt=0.0, le=1.0e4)
+    delay_s: float = Field(default=0.0, ge=0.0, le=MAX_DELAY_S,
+                           description="pure delay of the commands of this valve set, s "
+                                       "(identified; 0: none)")
 
 
 class EndEffectorConfig(_Strict):
@@ -403,7 +415,7 @@ def to_arm(cfg: RobotConfig) -> Arm:
         volume_law=cfg.volume_laws())
     lo_bar, hi_bar = cfg.muscle_pressure_bounds_bar()
     per_muscle = len(set(lo_bar)) > 1 or len(set(hi_bar)) > 1
-    return Arm(
+    arm = Arm(
         chain=chain, joints=joints,
         valve=ValveParams(flow_constant_cm3_s=cfg.valve.flow_constant_cm3_s,
                           constant_wn_rad_s=cfg.valve.constant_wn_rad_s,
@@ -415,3 +427,14 @@ def to_arm(cfg: RobotConfig) -> Arm:
         muscle_pressure_min_pa=tuple(v * PA_PER_BAR for v in lo_bar) if per_muscle else None,
         muscle_pressure_max_pa=tuple(v * PA_PER_BAR for v in hi_bar) if per_muscle else None,
         joint_names=tuple(j.name for j in js), name=cfg.name)
+    return _with_experiment_maps(arm, cfg)
+
+
+def _with_experiment_maps(arm: Arm, cfg: RobotConfig) -> Arm:
+    """``arm`` with the description's command delay and sensor offsets as
+    :class:`~artmuscle.model.imperfections.Imperfections`; unchanged (none) when all are 0."""
+    offsets = [j.angle_offset_rad for j in cfg.joints]
+    if cfg.valve.delay_s == 0.0 and not any(offsets):
+        return arm
+    return arm.with_imperfections(command_delay_s=jnp.asarray(cfg.valve.delay_s),
+                                  angle_offset_rad=jnp.asarray(offsets))
