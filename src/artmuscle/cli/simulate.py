@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import typer
@@ -52,7 +53,7 @@ def simulate(
 
         arm = load_robot(robot)
         m = arm.n_muscles
-        lo, hi = arm.pressure_min_pa / 1e5, arm.pressure_max_pa / 1e5
+        lo, hi = (np.asarray(b) / 1e5 for b in arm.pressure_bounds_pa)
         p0 = _pressures("--pressures-bar", pressures_bar, m, lo, hi)
         p1 = None if step_to_bar is None else _pressures("--step-to-bar", step_to_bar, m, lo, hi)
         check_range("--duration-s", duration_s, 0.0, 600.0, low_open=True, unit="s")
@@ -103,11 +104,13 @@ def simulate(
     run_command(job)
 
 
-def _pressures(flag: str, text: str, m: int, lo: float, hi: float) -> list[float]:
+def _pressures(flag: str, text: str, m: int, lo: Sequence[float], hi: Sequence[float]
+               ) -> list[float]:
+    """The ``m`` pressures of ``flag``, bar, each within its muscle's bounds ``lo[j]..hi[j]``."""
     vals = parse_floats(flag, text, m)
     assert vals is not None
-    for v in vals:
-        check_range(flag, v, lo, hi, unit="bar")
+    for j, (v, v_lo, v_hi) in enumerate(zip(vals, lo, hi, strict=True)):
+        check_range(f"{flag} (muscle {j + 1})", v, float(v_lo), float(v_hi), unit="bar")
     return vals
 
 

@@ -57,7 +57,7 @@ def _knot(t: Array, dt_s: Array, n: int) -> tuple[Array, Array]:
 
 
 def _clamp_pa(plant: ControlledArm, p: Array) -> Array:
-    return jnp.clip(p, plant.arm.pressure_min_pa, plant.arm.pressure_max_pa)
+    return jnp.clip(p, *plant.arm.pressure_bounds_pa)
 
 
 class OpenLoopReplay(Controller):

@@ -383,8 +383,13 @@ class InputMap(eqx.Module):
         """Controls ``(..., nu)`` that reproduce the pressures (exact where representable)."""
 
     @abc.abstractmethod
-    def bounds(self, p_min_pa: float, p_max_pa: float, n_joints: int) -> tuple[Array, Array]:
-        """Box ``(lower, upper)`` on the controls that keeps every pressure in bounds."""
+    def bounds(self, p_min_pa: ArrayLike, p_max_pa: ArrayLike, n_joints: int
+               ) -> tuple[Array, Array]:
+        """Box ``(lower, upper)`` on the controls that keeps every pressure in its bounds.
+
+        ``p_min_pa`` / ``p_max_pa``: one bound for every muscle, or ``(2n,)`` per muscle
+        (ordered per joint, agonist first; :attr:`artmuscle.model.arm.Arm.pressure_bounds_pa`).
+        """
 
 
 class Independent(InputMap):
@@ -396,8 +401,11 @@ class Independent(InputMap):
     def from_pressures(self, pressures_pa: Array) -> Array:
         return pressures_pa
 
-    def bounds(self, p_min_pa: float, p_max_pa: float, n_joints: int) -> tuple[Array, Array]:
-        return jnp.full(2 * n_joints, p_min_pa), jnp.full(2 * n_joints, p_max_pa)
+    def bounds(self, p_min_pa: ArrayLike, p_max_pa: ArrayLike, n_joints: int
+               ) -> tuple[Array, Array]:
+        shape = (2 * n_joints,)
+        return (jnp.broadcast_to(jnp.asarray(p_min_pa, dtype=float), shape),
+                jnp.broadcast_to(jnp.asarray(p_max_pa, dtype=float), shape))
 
 
 class CoContraction(InputMap):
@@ -420,8 +428,15 @@ class CoContraction(InputMap):
         pairs = pressures_pa.reshape(*pressures_pa.shape[:-1], -1, 2)
         return 0.5 * (pairs[..., 0] - pairs[..., 1])
 
-    def bounds(self, p_min_pa: float, p_max_pa: float, n_joints: int) -> tuple[Array, Array]:
+    def bounds(self, p_min_pa: ArrayLike, p_max_pa: ArrayLike, n_joints: int
+               ) -> tuple[Array, Array]:
         half = 0.5 * self.pressure_sum_pa * jnp.ones(n_joints)
-        lo = jnp.maximum(p_min_pa - half, half - p_max_pa)
-        hi = jnp.minimum(p_max_pa - half, half - p_min_pa)
+        shape = (n_joints, 2)
+        p_lo = jnp.broadcast_to(jnp.asarray(p_min_pa, dtype=float).reshape(-1), 2 * n_joints
+                                ).reshape(shape)
+        p_hi = jnp.broadcast_to(jnp.asarray(p_max_pa, dtype=float).reshape(-1), 2 * n_joints
+                                ).reshape(shape)
+        # P1 = S/2 + u in [lo1, hi1], P2 = S/2 - u in [lo2, hi2]
+        lo = jnp.maximum(p_lo[:, 0] - half, half - p_hi[:, 1])
+        hi = jnp.minimum(p_hi[:, 0] - half, half - p_lo[:, 1])
         return lo, hi

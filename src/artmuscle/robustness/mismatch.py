@@ -426,7 +426,7 @@ class TickedPlant(Plant):
         return measure(self.plant, xp[0], key)
 
     def limit(self, u: Array) -> Array:
-        u = jnp.clip(u, self.plant.arm.pressure_min_pa, self.plant.arm.pressure_max_pa)
+        u = jnp.clip(u, *self.plant.arm.pressure_bounds_pa)
         return quantise_command_pa(u) if self.plant.quantise_commands else u
 
     def step(self, xp: tuple[Array, Array], u: Array, t_s: Array, dt_s: ArrayLike

@@ -196,14 +196,16 @@ def make_input_map(arm: Arm, case: Case, pressure_sum_bar: ArrayLike | None) -> 
         else np.asarray(pressure_sum_bar, dtype=float)
     if s.shape != (n,):
         raise InputError(f"--pressure-sum-bar needs {n} values (one per joint); got {s.size}")
-    pmin, pmax = arm.pressure_min_pa / PA_PER_BAR, arm.pressure_max_pa / PA_PER_BAR
-    for v in s:
-        check_range("--pressure-sum-bar", v, 2 * pmin, 2 * pmax, low_open=True, unit="bar")
+    lo, hi = (np.asarray(b).reshape(n, 2).sum(axis=1) / PA_PER_BAR
+              for b in arm.pressure_bounds_pa)
+    for v, s_lo, s_hi in zip(s, lo, hi, strict=True):
+        check_range("--pressure-sum-bar", float(v), float(s_lo), float(s_hi), low_open=True,
+                    unit="bar")
     return CoContraction(s * PA_PER_BAR)
 
 
 def _bounds_bar(arm: Arm, imap: InputMap) -> tuple[Array, Array]:
-    lo, hi = imap.bounds(arm.pressure_min_pa, arm.pressure_max_pa, arm.n_joints)
+    lo, hi = imap.bounds(*arm.pressure_bounds_pa, arm.n_joints)
     return lo / PA_PER_BAR, hi / PA_PER_BAR
 
 
