@@ -28,7 +28,12 @@ def serve(
     error_bits: str = typer.Option("0,0,0,0", "--error-bits",
                                    help="The four cccc status bytes to report (0..63 each)."),
     byte_order: str = typer.Option("little", "--byte-order", help="little or big."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the fault generator."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the fault generator (and of the "
+                                               "mismatched plant's sample and sensor noise)."),
+    plant_spec: str = typer.Option("nominal", "--plant",
+                                   help="The plant served: nominal (the model) or "
+                                        "mismatch:PRESET (none, nominal, severe: a sample "
+                                        "of the imperfect twin, seeded by --seed)."),
     realtime: bool = typer.Option(False, "--realtime",
                                   help="Try SCHED_FIFO scheduling (reported, not required)."),
     cpu: int = typer.Option(None, "--cpu", help="Pin the module to this CPU (if allowed)."),
@@ -45,7 +50,7 @@ def serve(
     def job() -> None:
         from artmuscle.config import load_robot
         from artmuscle.hardware.loop import apply_realtime
-        from artmuscle.hardware.module_sim import Faults, serve
+        from artmuscle.hardware.module_sim import Faults, parse_plant, serve
 
         check_range("--port", port, 0, 65535)
         if host_timeout_s is not None:
@@ -70,21 +75,23 @@ def serve(
         faults = Faults(drop_rate=drop_rate, delay_ms=delay_ms, duplicate_rate=duplicate_rate,
                         reorder_rate=reorder_rate, error_status=status, seed=seed)  # type: ignore[arg-type]
         arm = load_robot(robot)
+        plant, internal_dt_s = parse_plant(plant_spec, arm, seed)
 
         def ready(addr: tuple[str, int]) -> None:
-            err_console.print(f"simulated I/O module of {arm.name} listening on "
+            err_console.print(f"simulated I/O module of {arm.name} ({plant_spec}) listening on "
                               f"udp://{addr[0]}:{addr[1]} (Ctrl-C to stop; scheduling: "
                               f"{rt_text}, {cpu_text})", highlight=False, soft_wrap=True)
 
         _, rt_text, cpu_text = apply_realtime(realtime, 10, cpu)
 
         stats = serve(arm, host, port, duration_s=duration_s, on_ready=ready, faults=faults,
-                      byte_order=byte_order, host_timeout_s=host_timeout_s)  # type: ignore[arg-type]
+                      byte_order=byte_order, host_timeout_s=host_timeout_s,  # type: ignore[arg-type]
+                      plant=plant, sensor_seed=seed, internal_dt_s=internal_dt_s)
         err_console.print(f"stopped: {stats.inits} initialisations, {stats.frames_sent} "
                           f"frames, {stats.commands} commands, {stats.protocol_errors} "
                           f"malformed datagrams", highlight=False)
         if json_out:
-            emit_json({"robot": arm.name, "realtime": rt_text, "cpu": cpu_text,
+            emit_json({"robot": arm.name, "plant": plant_spec, "realtime": rt_text, "cpu": cpu_text,
                        "inits": stats.inits,
                        "frames_sent": stats.frames_sent,
                        "datagrams_sent": stats.datagrams_sent,

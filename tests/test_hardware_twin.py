@@ -1,0 +1,81 @@
+"""The imperfect twin behind the protocol: ``device serve --plant mismatch:PRESET``.
+
+Loopback only (127.0.0.1), every run bounded.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from artmuscle.config import load_robot
+from artmuscle.errors import InputError
+from artmuscle.hardware.controllers import build_controller
+from artmuscle.hardware.driver import ModuleDriver
+from artmuscle.hardware.loop import LoopConfig, run_loop
+from artmuscle.hardware.module_sim import SimulatedModule, parse_plant
+
+pytestmark = pytest.mark.socket
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return load_robot("thesis_arm_2dof")
+
+
+def test_bad_plant_names_flag_and_presets(arm) -> None:
+    for spec in ("mismatch:wild", "twin", "mismatch:"):
+        with pytest.raises(InputError, match=r"--plant.*none, nominal, severe"):
+            parse_plant(spec, arm, 0)
+    assert parse_plant("nominal", arm, 0) == (None, 1e-3)
+
+
+def test_mismatched_plant_differs_from_nominal_and_is_seeded(arm) -> None:
+    """Same command, same time: the twin settles elsewhere than the model (parameter errors,
+    friction, valves), two modules with the same seed agree exactly, and stepping never
+    recompiles (the advance is an AOT executable)."""
+    p_bar = np.array([2.0, 1.0, 1.5, 2.5])[: arm.n_muscles]
+
+    def settle(plant_spec: str, seed: int) -> np.ndarray:
+        plant, dt = parse_plant(plant_spec, arm, seed)
+        mod = SimulatedModule(arm, "127.0.0.1", 0, plant=plant, internal_dt_s=dt,
+                              sensor_seed=seed)
+        try:
+            mod._pdes = np.asarray(p_bar * 1e5)
+            t0 = mod._t_clock0
+            mod._catch_up(t0 + 0.4)
+            q_sensed = mod._sensed_angles()
+            return np.concatenate([mod.joint_angles_rad(), q_sensed])
+        finally:
+            mod.stop()
+
+    nom = settle("nominal", 3)
+    a = settle("mismatch:nominal", 3)
+    b = settle("mismatch:nominal", 3)
+    c = settle("mismatch:nominal", 4)
+    n = arm.n_joints
+    np.testing.assert_array_equal(a, b)
+    assert np.max(np.abs(a[:n] - nom[:n])) > 1e-3
+    assert np.max(np.abs(a[:n] - c[:n])) > 1e-4
+    np.testing.assert_array_equal(nom[:n], nom[n:])  # nominal sensors are exact
+    assert 0 < np.max(np.abs(a[:n] - a[n:])) < np.radians(1.0)  # the twin's are noisy
+
+
+def test_hold_over_udp_on_the_twin(arm) -> None:
+    """The lab loop holds the start pose on the mismatched twin over loopback UDP; every
+    command stays within the arm's pressure bounds."""
+    plant, dt = parse_plant("mismatch:nominal", arm, 3)
+    with SimulatedModule(arm, "127.0.0.1", 0, plant=plant, internal_dt_s=dt,
+                         sensor_seed=3) as mod:
+        lc = build_controller("hold", arm)
+        cfg = LoopConfig(period_ms=5, duration_s=0.5, init_timeout_s=2.0)
+        with ModuleDriver(mod.address, adc_channels=arm.n_joints, counters=arm.n_joints,
+                          error_words=1, period_ms=5, n_muscles=arm.n_muscles) as drv:
+            report, _ = run_loop(drv, arm, lc.controller, cfg, reference=lc.reference)
+        time.sleep(0.01)
+        assert mod.stats.commands > 10
+    assert report.ok
+    assert report.ticks > 50
+    assert report.max_pressure_bar <= arm.pressure_max_pa / 1e5 + 1e-9
