@@ -18,10 +18,30 @@ def run(
     device: str = typer.Option(..., "--device", help="The module's address, HOST:PORT."),
     robot: str = RobotOption,
     controller: str = typer.Option("hold", "--controller",
-                                   help="hold, pi-track (thesis elbow sine) or replay:PATH "
-                                        "(a CSV with t_s and pdes<j>_bar columns)."),
+                                   help="hold, pi-track (thesis elbow sine), replay:PATH "
+                                        "(a CSV with t_s and pdes<j>_bar columns), "
+                                        "mpc:TASK (receding-horizon iLQR) or gains:TASK "
+                                        "(the plan with its iLQR gains); a task's plan is "
+                                        "solved on --robot before the loop starts."),
     period_ms: int = typer.Option(1, "--period-ms", help="Loop and module period, ms."),
-    duration_s: float = typer.Option(10.0, "--duration-s", help="How long to run, s."),
+    duration_s: float = typer.Option(None, "--duration-s",
+                                     help="How long to run, s (default 10 s; a task "
+                                          "controller: the task's horizon)."),
+    horizon_s: float = typer.Option(0.5, "--horizon-s", help="mpc:TASK: window length, s."),
+    task_horizon_s: float = typer.Option(None, "--task-horizon-s",
+                                         help="mpc:/gains:TASK: the task's horizon, s "
+                                              "(default: the task's own)."),
+    delay_ms: float = typer.Option(0.0, "--delay-ms",
+                                   help="mpc:TASK: known command delay it compensates, ms."),
+    adapt_valves: bool = typer.Option(False, "--adapt-valves",
+                                      help="mpc:TASK: estimate each valve's flow constant "
+                                           "online (from the pressures sent: the module "
+                                           "measures none)."),
+    tick_budget_ms: float = typer.Option(None, "--tick-budget-ms",
+                                         help="mpc:/gains:TASK: a tick whose command is not "
+                                              "ready this long after it started sends the "
+                                              "plan's command instead (counted), ms "
+                                              "(default 0.8 periods)."),
     log: Path = typer.Option(None, "--log", help="Write the per-tick CSV log here."),
     limit_action: str = typer.Option("zero-all", "--limit-action",
                                      help="Joint-limit guard: zero-all or vent-agonist."),
@@ -56,27 +76,47 @@ def run(
         from artmuscle.hardware.controllers import build_controller
         from artmuscle.hardware.driver import ModuleDriver, parse_address
         from artmuscle.hardware.loop import LoopConfig, run_loop
+        from artmuscle.hardware.plans import build_task_plan, is_task_spec, task_metric
 
         address = parse_address(device, "--device")
         if byte_order not in ("little", "big"):
             raise InputError(f"--byte-order must be little or big; got {byte_order!r}")
-        cfg = LoopConfig(period_ms=period_ms, duration_s=duration_s,
+        arm = load_robot(robot)
+        plan = None
+        if is_task_spec(controller):
+            err_console.print(f"solving {controller} on {arm.name} ...", highlight=False)
+            plan = build_task_plan(controller, arm, period_ms=period_ms, horizon_s=horizon_s,
+                                   delay_ms=delay_ms, adapt_valves=adapt_valves,
+                                   task_horizon_s=task_horizon_s)
+        run_s = duration_s if duration_s is not None else (
+            plan.duration_s if plan is not None else 10.0)
+        cfg = LoopConfig(period_ms=period_ms, duration_s=run_s, tick_budget_ms=tick_budget_ms,
                          slew_rate_bar_s=slew_bar_s, limit_action=limit_action,  # type: ignore[arg-type]
                          realtime=realtime, cpu=cpu, init_timeout_s=init_timeout_s,
                          spin_us=spin_us, ride_through=tuple(ride_through or ()))
         if log is not None and not log.parent.exists():
             raise InputError(f"--log {log}: directory {log.parent} does not exist")
-        arm = load_robot(robot)
-        lc = build_controller(controller, arm)
-        err_console.print(f"compiling {lc.name} and initialising {address[0]}:{address[1]} "
-                          f"({period_ms} ms period, {duration_s:g} s)", highlight=False)
+        lc = build_controller(controller, arm) if plan is None else None
+        name = plan.name if plan is not None else lc.name
+        err_console.print(f"compiling {name} and initialising {address[0]}:{address[1]} "
+                          f"({period_ms} ms period, {run_s:g} s)", highlight=False)
         with ModuleDriver(address, adc_channels=arm.n_joints, counters=arm.n_joints,
                           error_words=1, period_ms=period_ms, byte_order=byte_order,  # type: ignore[arg-type]
                           n_muscles=arm.n_muscles) as drv:
-            report, _ = run_loop(drv, arm, lc.controller, cfg, log_path=log,
-                                 reference=lc.reference, keep_log=False)
-        doc = {"robot": arm.name, "device": device, "controller": lc.name,
+            if plan is None:
+                report, _ = run_loop(drv, arm, lc.controller, cfg, log_path=log,
+                                     reference=lc.reference, keep_log=False)
+            else:
+                report, trace = run_loop(drv, arm, plan.controller, cfg, log_path=log,
+                                         fallback=plan.fallback)
+        doc = {"robot": arm.name, "device": device, "controller": name,
                **report.to_dict()}
+        if plan is not None:
+            doc["task"] = plan.task.name
+            doc["task_metric"] = task_metric(plan.task, trace.q_rad, trace.dq_rad_s,
+                                             trace.pdes_pa)
+            doc["task_metric_name"] = registry_metric_name(plan.task.name)
+            doc["plan_solve_s"] = plan.solve_s
         if json_out:
             emit_json(doc)
         else:
@@ -91,6 +131,13 @@ def run(
     run_command(job)
 
 
+def registry_metric_name(task_name: str) -> str:
+    """The task's metric column with its unit (``throw_distance_m``)."""
+    from artmuscle.tasks.registry import definition
+
+    return definition(task_name).metric_name
+
+
 def _print_table(doc: dict, title: str) -> None:
     """The human-readable report of a run."""
     from rich.table import Table
@@ -102,8 +149,11 @@ def _print_table(doc: dict, title: str) -> None:
     table.add_column("value", justify="right")
     for key in ("ticks", "missed_deadlines", "period_p50_ms", "period_p99_ms",
                 "period_max_ms", "late_frames", "safety_events", "max_pressure_bar",
-                "tracking_rms_error_deg", "interrupted", "stop_reason", "realtime", "cpu",
+                "tracking_rms_error_deg", "ticks_over_budget", "mean_tick_ms",
+                "p99_tick_ms", "task_metric", "interrupted", "stop_reason", "realtime", "cpu",
                 "log"):
+        if key not in doc:
+            continue
         v = doc[key]
         table.add_row(key, f"{v:.4g}" if isinstance(v, float) else str(v))
     out_console.print(table)

@@ -93,6 +93,9 @@ class LoopConfig:
         ride_through: names of the module status bits that do not stop the run
             (:data:`~artmuscle.hardware.safety.FAULT_BITS`: fault, no-supply, open-loop).
         log_flush_s: the streamed log is flushed at least this often, s (0..1].
+        tick_budget_ms: with a fallback controller, a tick whose command is not ready this
+            long after the tick started sends the fallback's command instead (and is
+            counted, ``ticks_over_budget``), ms (default 0.8 periods).
     """
 
     period_ms: int = 1
@@ -111,6 +114,7 @@ class LoopConfig:
     calibration: Calibration | None = None
     ride_through: tuple[str, ...] = ()
     log_flush_s: float = 1.0
+    tick_budget_ms: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.period_ms, bool) or not isinstance(self.period_ms, int):
@@ -130,6 +134,15 @@ class LoopConfig:
         check_range("--spin-us", self.spin_us, 0.0, 1e6, unit="us")
         check_range("log_flush_s", self.log_flush_s, 0.0, 1.0, low_open=True, unit="s")
         ride_through_mask(self.ride_through)  # names checked here
+        if self.tick_budget_ms is not None:
+            check_range("--tick-budget-ms", self.tick_budget_ms, 0.0, float(self.period_ms),
+                        low_open=True, unit="ms")
+
+    @property
+    def budget_s(self) -> float:
+        """The tick budget of a controller with a fallback, s."""
+        ms = 0.8 * self.period_ms if self.tick_budget_ms is None else self.tick_budget_ms
+        return 1e-3 * ms
 
 
 @dataclass
@@ -171,6 +184,9 @@ class LoopReport:
     label_jumps: int = 0
     module_resyncs: int = 0
     log_complete: bool | None = None
+    ticks_over_budget: int = 0
+    mean_tick_ms: float = 0.0
+    p99_tick_ms: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -323,6 +339,30 @@ class _Run:
     interrupted: bool = False
     fb: FeedbackTracker | None = None
     log_written: str | None = None
+    fallback: Any = None  # (step, state) of the fallback controller, or None
+    over_budget: int = 0
+    tick_s: list[float] = field(default_factory=list)
+
+
+def _decide(run: _Run, step_fn, cs, t_s: float, x: np.ndarray, start: float):
+    """The controller's command and next state at ``t_s``; with a fallback, a command not
+    ready within the budget after ``start`` is replaced by the fallback's (counted). The
+    controller's time (call to result) is recorded for ``mean_tick_ms``/``p99_tick_ms``."""
+    t_call = time.perf_counter()
+    u, cs = step_fn(np.float64(t_s), x, cs)
+    if run.fallback is not None:
+        deadline = start + run.cfg.budget_s
+        while not u.is_ready() and time.perf_counter() < deadline:
+            time.sleep(0)
+        if not u.is_ready() or time.perf_counter() > deadline:
+            fb_step, fb_cs = run.fallback
+            run.over_budget += 1
+            jax.block_until_ready(u)
+            run.tick_s.append(time.perf_counter() - t_call)
+            return fb_step(np.float64(t_s), x, fb_cs)[0], cs
+    jax.block_until_ready(u)
+    run.tick_s.append(time.perf_counter() - t_call)
+    return u, cs
 
 
 def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
@@ -354,7 +394,7 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
         fresh_since_tick |= fb.ingest(driver.poll())
         frame_age_s = time.perf_counter() - fb.last_frame_s
         x = np.concatenate([fb.q, fb.dq, p_est, zeros_m])
-        u, cs = step_fn(np.float64(k * period_s), x, cs)
+        u, cs = _decide(run, step_fn, cs, k * period_s, x, start)
         out = safety_step(run.limits, state, np.asarray(u, dtype=float), fb.q, frame_age_s,
                           driver.last_status)
         state = out.state
@@ -373,8 +413,8 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
 
 def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
              config: LoopConfig | None = None, *, log_path: str | Path | None = None,
-             reference: Reference | None = None,
-             keep_log: bool = True) -> tuple[LoopReport, LoopLog]:
+             reference: Reference | None = None, keep_log: bool = True,
+             fallback: Controller | None = None) -> tuple[LoopReport, LoopLog]:
     """Run the fixed-rate loop on an (uninitialised) driver; see the module docstring.
 
     Args:
@@ -387,6 +427,8 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
         reference: if given, the RMS tracking error per joint is reported.
         keep_log: keep every tick in memory for the returned :class:`LoopLog` (off: the
             log is empty and memory stays bounded whatever the duration).
+        fallback: a controller whose command a tick over its budget sends instead
+            (``config.budget_s``; e.g. the plan an MPC re-plans around), or None.
 
     Returns:
         ``(report, log)``.
@@ -410,6 +452,9 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
     with fatal_signals_as_interrupt() as signals:
         try:
             init_fn, step_fn = compile_controller(controller, arm)
+            if fallback is not None:
+                fb_init, fb_step = compile_controller(fallback, arm)
+                run.fallback = (fb_step, fb_init(np.zeros(arm.nx)))
             first = driver.initialise(cfg.init_timeout_s)  # raises: refuse to start
             run.fb = FeedbackTracker(first, cfg.calibration or Calibration.default(n),
                                      np.asarray(driver.map.joint_adc), cfg.period_ms,
@@ -464,4 +509,7 @@ def _report(run: _Run, rt_text: str, cpu_text: str) -> LoopReport:
         tracking_rms_error_deg=rec.tracking_rms_deg(), log=path,
         ok=run.stop_reason not in ("module_fault", "no_feedback"), stop_reason=run.stop_reason,
         label_jumps=counts["label_jumps"], module_resyncs=counts["resyncs"],
-        log_complete=None if path is None else is_complete_log(path))
+        log_complete=None if path is None else is_complete_log(path),
+        ticks_over_budget=run.over_budget,
+        mean_tick_ms=float(np.mean(run.tick_s) * 1e3) if run.tick_s else 0.0,
+        p99_tick_ms=float(np.percentile(run.tick_s, 99) * 1e3) if run.tick_s else 0.0)
