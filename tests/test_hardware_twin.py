@@ -79,3 +79,74 @@ def test_hold_over_udp_on_the_twin(arm) -> None:
     assert report.ok
     assert report.ticks > 50
     assert report.max_pressure_bar <= arm.pressure_max_pa / 1e5 + 1e-9
+
+
+@pytest.mark.slow(minutes=2)
+def test_gains_reach_over_udp_on_the_served_twin(tmp_path) -> None:
+    """End to end: ``device serve --plant mismatch:nominal --seed 3`` in a subprocess and
+    ``run --controller gains:reach --period-ms 5`` (short task): the JSON has the task and
+    deadline keys, and every command logged stayed within [0, 5] bar."""
+    import csv
+    import json
+    import os
+    import re
+    import subprocess
+    import sys
+
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    server = subprocess.Popen(
+        [sys.executable, "-m", "artmuscle", "device", "serve", "--plant", "mismatch:nominal",
+         "--seed", "3", "--port", "0", "--duration-s", "240"],
+        stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    try:
+        line = ""
+        for line in server.stderr:  # the ready line names the bound port
+            if "listening on" in line:
+                break
+        m = re.search(r"udp://127\.0\.0\.1:(\d+)", line)
+        assert m, line
+        log = tmp_path / "reach.csv"
+        res = CliRunner().invoke(app, [
+            "run", "--device", f"127.0.0.1:{m.group(1)}", "--controller", "gains:reach",
+            "--period-ms", "5", "--task-horizon-s", "0.5", "--log", str(log), "--json"])
+    finally:
+        server.terminate()
+        server.wait(10)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    for key in ("task_metric", "ticks_over_budget", "mean_tick_ms", "p99_tick_ms"):
+        assert key in doc
+    assert doc["controller"] == "gains:reach" and doc["task"] == "reach"
+    assert doc["ticks"] > 50 and doc["mean_tick_ms"] > 0
+    assert 0 <= doc["ticks_over_budget"] <= doc["ticks"]
+    assert np.isfinite(doc["task_metric"]) and doc["task_metric"] >= 0
+    with log.open() as f:
+        rows = list(csv.DictReader(f))
+    p = np.array([[float(r[c]) for c in r if c.startswith("pdes")] for r in rows])
+    assert p.shape[0] > 50 and p.min() >= 0.0 and p.max() <= 5.0 + 1e-9
+
+
+def test_bad_task_controller_exits_2() -> None:
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+
+    res = CliRunner().invoke(app, ["run", "--device", "127.0.0.1:9", "--controller",
+                                   "mpc:juggle", "--json"])
+    assert res.exit_code == 2
+    assert "--controller" in res.output and "reach" in res.output
+
+
+def test_bad_plant_exits_2() -> None:
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+
+    res = CliRunner().invoke(app, ["device", "serve", "--plant", "mismatch:wild", "--port",
+                                   "0", "--duration-s", "0.1"])
+    assert res.exit_code == 2
+    assert "--plant" in res.output and "severe" in res.output
