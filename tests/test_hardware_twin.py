@@ -15,7 +15,8 @@ from artmuscle.errors import InputError
 from artmuscle.hardware.controllers import build_controller
 from artmuscle.hardware.driver import ModuleDriver
 from artmuscle.hardware.loop import LoopConfig, run_loop
-from artmuscle.hardware.module_sim import SimulatedModule, parse_plant
+from artmuscle.hardware.module_plant import parse_plant
+from artmuscle.hardware.module_sim import SimulatedModule
 
 pytestmark = pytest.mark.socket
 

@@ -50,7 +50,8 @@ def serve(
     def job() -> None:
         from artmuscle.config import load_robot
         from artmuscle.hardware.loop import apply_realtime
-        from artmuscle.hardware.module_sim import Faults, parse_plant, serve
+        from artmuscle.hardware.module_plant import parse_plant
+        from artmuscle.hardware.module_sim import Faults, serve
 
         check_range("--port", port, 0, 65535)
         if host_timeout_s is not None:

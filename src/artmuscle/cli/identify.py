@@ -126,12 +126,9 @@ def register(app: typer.Typer) -> None:
         """Fit model parameters to logged motion by simulation error; predict held-out logs."""
 
         def go() -> None:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
             from artmuscle.config import load_robot, robot_config
             from artmuscle.errors import check_range
             from artmuscle.identify import fit as fit_mod
-            from artmuscle.identify import report
             from artmuscle.identify.params import free_parameters
 
             check_holdout_tokens(ctx.meta.get("raw_args", ()))
@@ -158,54 +155,79 @@ def register(app: typer.Typer) -> None:
             sub = check_work(fit_logs + held_logs, substeps, fit_mod.default_substeps)
             thinned = decimated(fit_logs + held_logs)
             warn_constant(fit_logs, moving, names)
-            with Progress(TextColumn("[bold]identify[/] {task.description}"), BarColumn(),
-                          TextColumn("{task.completed:.0f}/{task.total:.0f} LM steps"),
-                          TimeElapsedColumn(), console=err_console, transient=json_out) as bar:
-                task = bar.add_task(f"{len(specs)} parameters, {len(fit_logs)} logs, "
-                                    f"{starts} starts (compiling first)", total=max_steps)
-
-                def tick(step: int) -> None:
-                    bar.update(task, completed=max(step, bar.tasks[0].completed))
-
-                res = fit_mod.identify(arm, fit_logs, moving, specs, hold_rad=hold_rad,
-                                       holdout=held_logs, n_starts=starts, max_steps=max_steps,
-                                       substeps=sub, max_relative_std=max_relative_std,
-                                       seed=seed, progress=tick)
-                bar.update(task, completed=max_steps)
-            robot_path = None
-            plots = []
-            if out_dir is not None:
-                data = report.fitted_config(cfg, res)
-                robot_path = str(report.write_robot_toml(data, out_dir / "robot.toml",
-                                                            base=robot))
-                moving_names = tuple(names[i] for i in moving)
-                plots.append(str(report.overlay_plot(res.files, out_dir / "fit_overlay.png",
-                                                     "fitted logs", moving_names)))
-                if res.holdout:
-                    plots.append(str(report.overlay_plot(
-                        res.holdout, out_dir / "holdout_overlay.png", "held-out logs",
-                        moving_names)))
-            doc = report.summary(res, robot_config=robot_path, plots=plots)
+            res = _fit_with_progress(
+                arm, fit_logs, moving, specs, transient=json_out, hold_rad=hold_rad,
+                holdout=held_logs, n_starts=starts, max_steps=max_steps, substeps=sub,
+                max_relative_std=max_relative_std, seed=seed)
+            doc = _write_outputs(cfg, res, out_dir, robot, tuple(names[i] for i in moving))
             doc["decimated"] = thinned
             if out_dir is not None:
                 (out_dir / "identify.json").write_text(
                     json.dumps(to_jsonable(doc), indent=2) + "\n", encoding="utf-8")
-            for name in doc["unidentifiable"]:
-                d = doc["identifiability"][name]
-                err_console.print(
-                    f"[yellow]warning:[/] parameter {name!r} is not identifiable from these "
-                    f"logs (sensitivity {d['sensitivity_rad']:.3g} rad per {d['scale']:.3g}, "
-                    f"relative std {d['relative_std']:.3g} > {max_relative_std:g}); reported "
-                    f"as null; the robot keeps the value fitted jointly with the others, "
-                    f"{d['value']:.6g} (base {d['start']:.6g})",
-                    highlight=False)
-            if not res.converged:
-                err_console.print("[yellow]warning:[/] Levenberg-Marquardt stopped before "
-                                  "converging (raise --max-steps)", highlight=False)
-            err_console.print(f"[dim]{report.HYSTERESIS_CAVEAT}[/]", highlight=False)
+            _warn_fit(doc, res.converged, max_relative_std)
             if json_out:
                 emit_json(doc)
             else:
                 _print_table(doc)
 
         run_command(go)
+
+
+def _write_outputs(cfg, res, out_dir: Path | None, robot: str,
+                   moving_names: tuple[str, ...]) -> dict:
+    """Write the fitted ``robot.toml`` and the overlay plots into ``out_dir`` (if given) and
+    return the summary document that names them."""
+    from artmuscle.identify import report
+
+    robot_path = None
+    plots = []
+    if out_dir is not None:
+        data = report.fitted_config(cfg, res)
+        robot_path = str(report.write_robot_toml(data, out_dir / "robot.toml", base=robot))
+        plots.append(str(report.overlay_plot(res.files, out_dir / "fit_overlay.png",
+                                             "fitted logs", moving_names)))
+        if res.holdout:
+            plots.append(str(report.overlay_plot(
+                res.holdout, out_dir / "holdout_overlay.png", "held-out logs", moving_names)))
+    return report.summary(res, robot_config=robot_path, plots=plots)
+
+
+def _warn_fit(doc: dict, converged: bool, max_relative_std: float) -> None:
+    """The fit's warnings on stderr: unidentifiable parameters, no convergence, no hysteresis."""
+    from artmuscle.identify import report
+
+    for name in doc["unidentifiable"]:
+        d = doc["identifiability"][name]
+        err_console.print(
+            f"[yellow]warning:[/] parameter {name!r} is not identifiable from these "
+            f"logs (sensitivity {d['sensitivity_rad']:.3g} rad per {d['scale']:.3g}, "
+            f"relative std {d['relative_std']:.3g} > {max_relative_std:g}); reported "
+            f"as null; the robot keeps the value fitted jointly with the others, "
+            f"{d['value']:.6g} (base {d['start']:.6g})",
+            highlight=False)
+    if not converged:
+        err_console.print("[yellow]warning:[/] Levenberg-Marquardt stopped before "
+                          "converging (raise --max-steps)", highlight=False)
+    err_console.print(f"[dim]{report.HYSTERESIS_CAVEAT}[/]", highlight=False)
+
+
+def _fit_with_progress(arm, fit_logs: list, moving: tuple[int, ...], specs: list, *,
+                       transient: bool, max_steps: int, **options):
+    """:func:`artmuscle.identify.fit.identify` with a progress bar of LM steps on stderr."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from artmuscle.identify import fit as fit_mod
+
+    with Progress(TextColumn("[bold]identify[/] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed:.0f}/{task.total:.0f} LM steps"),
+                  TimeElapsedColumn(), console=err_console, transient=transient) as bar:
+        task = bar.add_task(f"{len(specs)} parameters, {len(fit_logs)} logs, "
+                            f"{options['n_starts']} starts (compiling first)", total=max_steps)
+
+        def tick(step: int) -> None:
+            bar.update(task, completed=max(step, bar.tasks[0].completed))
+
+        res = fit_mod.identify(arm, fit_logs, moving, specs, max_steps=max_steps,
+                               progress=tick, **options)
+        bar.update(task, completed=max_steps)
+    return res

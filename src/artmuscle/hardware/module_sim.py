@@ -38,17 +38,17 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from artmuscle.errors import InputError, ProtocolError, check_range
 from artmuscle.hardware import protocol as proto
+from artmuscle.hardware.module_plant import make_advance, make_measure, true_state
 from artmuscle.hardware.signals import fatal_signals_as_interrupt
 from artmuscle.io.codec import pressure_from_word
 from artmuscle.model.arm import Arm
-from artmuscle.simulate import ArmPlant, Plant
+from artmuscle.simulate import Plant
 
 #: Default host-silence timeout, in periods of the host's request ...
 HOST_TIMEOUT_PERIODS = 5.0
@@ -121,69 +121,6 @@ class ModuleStats:
     last_words: tuple[int, ...] = field(default_factory=lambda: (0,) * proto.N_WORDS)
 
 
-def _make_advance(arm: Arm, dt_s: float, plant: Plant | None = None) -> jax.stages.Compiled:
-    """``advance(xp, pdes, n) -> xp`` after ``n`` steps of ``dt_s`` of ``plant`` (default the
-    arm's :class:`~artmuscle.simulate.ArmPlant`; any :class:`~artmuscle.simulate.Plant` of the
-    closed loop, e.g. the mismatched arm's one-tick ``TickedPlant``), compiled ahead of time.
-
-    One executable for every ``n`` (a traced int32). Held as a :class:`jax.stages.Compiled`,
-    it can never recompile in the serving thread, not even after ``jax.clear_caches()``. The
-    command is applied as the words give it (no clamp: the word map's range is the module's).
-    """
-    plant = ArmPlant(arm) if plant is None else plant
-
-    def advance(xp, pdes, n):
-        # the plant is time-invariant: the step's time is counted from this call
-        return jax.lax.fori_loop(0, n, lambda i, xx: plant.step(xx, pdes, i * dt_s, dt_s), xp)
-
-    xp0 = plant.initial_state(arm.make_state(jnp.zeros(arm.n_joints)))
-    xp = jax.tree.map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a)), xp0)
-    p = jax.ShapeDtypeStruct((arm.n_muscles,), jnp.result_type(float))
-    return jax.jit(advance).lower(xp, p, jax.ShapeDtypeStruct((), jnp.int32)).compile()
-
-
-def _make_measure(arm: Arm, plant: Plant) -> jax.stages.Compiled:
-    """``angles(xp, key, i) -> q (n,)``: the joint angles the plant's sensors read at frame
-    ``i`` (its :meth:`~artmuscle.simulate.Plant.measure`, noise and quantisation, with the key
-    ``fold_in(key, i)``), compiled ahead of time."""
-    xp0 = plant.initial_state(arm.make_state(jnp.zeros(arm.n_joints)))
-    xp = jax.tree.map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a)), xp0)
-    key = jax.ShapeDtypeStruct((2,), jnp.uint32)
-    i = jax.ShapeDtypeStruct((), jnp.int32)
-    return jax.jit(lambda x, k, j: plant.measure(x, jax.random.fold_in(k, j))[:arm.n_joints]
-                   ).lower(xp, key, i).compile()
-
-
-def _true_state(arm: Arm, xp) -> np.ndarray:
-    """The nominal-layout state ``(nx,)`` of a plant state (the arm's, or the first ``nx``
-    entries of the mismatched plant's ``[x, z]``)."""
-    return np.asarray(jax.tree.leaves(xp)[0])[: arm.nx]
-
-
-#: Presets ``--plant`` accepts: ``nominal`` (the model itself) or ``mismatch:PRESET``.
-PLANT_SPECS = ("nominal", "mismatch:PRESET")
-
-
-def parse_plant(spec: str, arm: Arm, seed: int = 0) -> tuple[Plant | None, float]:
-    """The plant that ``--plant SPEC`` serves: None for ``nominal`` (the arm model itself), or
-    for ``mismatch:PRESET`` sample ``seed`` of that preset of
-    :mod:`artmuscle.robustness.mismatch` (hysteresis, friction, parameter errors, valve delay,
-    sensor noise) as a one-sensor-period :class:`~artmuscle.robustness.mismatch.TickedPlant`.
-    Returns ``(plant, internal_dt_s)``, the step the module must integrate it with, s.
-    """
-    from artmuscle.robustness.mismatch import PRESETS, TickedPlant, sample_plants
-
-    allowed = "nominal or mismatch:PRESET with PRESET one of " + ", ".join(PRESETS)
-    if spec == "nominal":
-        return None, 1e-3
-    kind, _, preset = spec.partition(":")
-    if kind != "mismatch" or preset not in PRESETS:
-        raise InputError(f"--plant must be {allowed}; got {spec!r}")
-    batch = sample_plants(arm, PRESETS[preset], 1, seed)
-    one = jax.tree.map(lambda a: a[0] if eqx.is_array(a) else a, batch)
-    return TickedPlant(one, 1), float(one.dt_s)
-
-
 class SimulatedModule:
     """The arm's I/O module on UDP, backed by the arm model in real time.
 
@@ -236,8 +173,8 @@ class SimulatedModule:
         n = arm.n_joints
         self._v0 = np.broadcast_to(np.asarray(self.sensors.volts_at_zero, float), (n,)).copy()
         self._vg = np.broadcast_to(np.asarray(self.sensors.volts_per_rad, float), (n,)).copy()
-        self._advance = _make_advance(arm, self.dt_s, plant)
-        self._measure = None if plant is None else _make_measure(arm, plant)
+        self._advance = make_advance(arm, self.dt_s, plant)
+        self._measure = None if plant is None else make_measure(arm, plant)
         self._sensor_key = jax.random.PRNGKey(int(sensor_seed))
         x_init = arm.make_state(jnp.zeros(n)) if x0 is None else jnp.asarray(x0, float)
         if x_init.shape != (arm.nx,):
@@ -280,12 +217,12 @@ class SimulatedModule:
     def joint_angles_rad(self) -> np.ndarray:
         """Current simulated joint angles ``(n,)``, rad."""
         with self._lock:
-            return _true_state(self.arm, self._x)[: self.arm.n_joints].copy()
+            return true_state(self.arm, self._x)[: self.arm.n_joints].copy()
 
     def state(self) -> np.ndarray:
         """Current simulated state ``(nx,)`` (the nominal layout ``[q, dq, P, dP]``)."""
         with self._lock:
-            return _true_state(self.arm, self._x).copy()
+            return true_state(self.arm, self._x).copy()
 
     def desired_pressures_pa(self) -> np.ndarray:
         """The command being applied ``(2n,)``, Pa."""
