@@ -9,6 +9,11 @@ plot per task into ``--out``.
     python benchmarks/mpc_study.py [--samples 64] [--mismatch nominal] [--tasks throw,reach]
                                    [--rate-hz 100] [--horizon-s 0.5] [--delay-ms 0]
                                    [--adapt-valves] [--control-weight 1] [--out docs]
+                                   [--chunk-size 64] [--workers 0] [--ray-address ADDR]
+                                   [--store DIR]
+
+``--store`` keeps each chunk of samples under a hash of what determines it (a killed study
+resumes); ``--workers``/``--ray-address`` run the chunks on local processes or on Ray.
 
 Every number depends on the seed and the preset; timings on the machine's load.
 """
@@ -45,6 +50,13 @@ def _nominal(task, solve, cache: Path | None):
     return sol
 
 
+def _progress(label: str):
+    """A ``progress(done, total)`` printing one line per chunk to stderr."""
+    def show(done: int, total: int) -> None:
+        print(f"  {label}: chunk {done}/{total}", file=sys.stderr, flush=True)
+    return show
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=64)
@@ -63,6 +75,14 @@ def main() -> None:
                     help="MPC: weight of |u - u*|^2, 1/bar^2")
     ap.add_argument("--timed-ticks", type=int, default=100)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--chunk-size", type=int, default=64,
+                    help="samples per vmap batch (0: one batch)")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="local processes running the chunks (0: this process)")
+    ap.add_argument("--ray-address", default=None,
+                    help="run the chunks on this Ray cluster ('local': a local Ray)")
+    ap.add_argument("--store", type=Path, default=None,
+                    help="folder of the resumable per-chunk results")
     ap.add_argument("--plan-cache", type=Path, default=None,
                     help="folder for the nominal solutions (<task>_plan.npz), reused if there")
     args = ap.parse_args()
@@ -91,7 +111,10 @@ def main() -> None:
                            rate_hz=args.rate_hz, horizon_s=args.horizon_s,
                            iterations=args.iterations, timed_ticks=args.timed_ticks,
                            delay_s=1e-3 * args.delay_ms, adapt_valves=args.adapt_valves,
-                           control_track_weight=args.control_weight)
+                           control_track_weight=args.control_weight,
+                           chunk_size=args.chunk_size or None, out_dir=args.store,
+                           workers=args.workers, ray_address=args.ray_address,
+                           progress=_progress(f"{name} {kind}"))
             studies.append(st)
             s = st.summary()
             print(f"  {kind}: mean {s['task_metric_mean']:.4g} (p5 {s['task_metric_p5']:.4g}, "

@@ -2,8 +2,9 @@
 
 Solves the task on the nominal model, builds the chosen controller (open-loop replay,
 replay + iLQR gains, or receding-horizon iLQR), runs it on ``--samples`` plants of the
-``--mismatch`` preset or TOML file (batched), and reports the task metric's mean, p5 and p95
-beside the nominal prediction, the controller's tick times and the largest command. The
+``--mismatch`` preset or TOML file (in ``--chunk-size`` batches, on ``--workers`` local
+processes or a Ray cluster, resumable from ``--out``), and reports the task metric's mean,
+p5 and p95 beside the nominal prediction, the controller's tick times and the largest command. The
 subcommands are made from :mod:`artmuscle.tasks.registry` (one per task, the same flags).
 """
 
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import click
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from typer.core import TyperGroup
 
 from artmuscle.cli._common import (
@@ -76,26 +78,40 @@ ControlWeightOption = typer.Option(1.0, "--control-weight",
                                         "(lower: freer to re-plan; docs/mpc.md).")
 
 
+ChunkOption = typer.Option(64, "--chunk-size",
+                           help="Samples per vmap batch (0: all in one batch, at most 4096 "
+                                "samples). Chunks are stored under --out/montecarlo/ by a hash "
+                                "of everything that determines them: a rerun resumes.")
+WorkersOption = typer.Option(0, "--workers",
+                             help="Local processes running the chunks (0: this process).")
+RayOption = typer.Option(None, "--ray-address",
+                         help="Run the chunks on this Ray cluster ('local': a local Ray of "
+                              "--workers CPUs; needs the ray extra).")
+
+
 def register(app: typer.Typer) -> None:
     app.add_typer(mpc_app)
 
 
 def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: int,
          rate_hz: float, horizon_s: float, seed: int, out: Path | None, json_out: bool,
-         delay_ms: float, adapt_valves: bool = False, control_weight: float = 1.0) -> None:
+         delay_ms: float, adapt_valves: bool = False, control_weight: float = 1.0,
+         chunk_size: int = 0, workers: int = 0, ray_address: str | None = None) -> None:
     def go() -> None:
         from artmuscle.config import load_robot
         from artmuscle.control.mpc import CONTROLLERS
         from artmuscle.errors import InputError, check_range
         from artmuscle.ocp.ilqr import solve
         from artmuscle.robustness.mismatch import load_mismatch
-        from artmuscle.robustness.montecarlo import plot_spread, run_study
+        from artmuscle.robustness.montecarlo import MAX_SAMPLES, plot_spread, run_study
         from artmuscle.tasks import make_task
 
         if controller not in CONTROLLERS:
             raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}; got "
                              f"{controller!r}")
-        check_range("--samples", samples, 1, 4096)
+        check_range("--chunk-size", chunk_size, 0, 4096)
+        check_range("--samples", samples, 1, MAX_SAMPLES if chunk_size else 4096)
+        check_range("--workers", workers, 0, 1024)
         check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
         check_range("--delay-ms", delay_ms, 0.0, 200.0, unit="ms")
@@ -116,10 +132,18 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         # stage messages go to stderr, also under --json (the Monte-Carlo takes minutes)
         err_console.print(f"solving {task_name} on the nominal model ...")
         sol = solve(task.ocp, task.us0, max_iter=200)
-        err_console.print(f"running {controller} on {samples} '{cfg.name}' plants, one batch ...")
-        study = run_study(task, sol, controller, cfg, samples=samples, seed=seed,
-                          rate_hz=rate_hz, horizon_s=horizon_s, delay_s=1e-3 * delay_ms,
-                          adapt_valves=adapt_valves, control_track_weight=control_weight)
+        how = f"chunks of {chunk_size}" if chunk_size else "one batch"
+        err_console.print(f"running {controller} on {samples} '{cfg.name}' plants, {how} ...")
+        with Progress(TextColumn("[bold]monte carlo[/] chunks"), BarColumn(),
+                      MofNCompleteColumn(), TimeElapsedColumn(), console=err_console) as bar:
+            tid = bar.add_task("mc", total=None)
+            study = run_study(
+                task, sol, controller, cfg, samples=samples, seed=seed, rate_hz=rate_hz,
+                horizon_s=horizon_s, delay_s=1e-3 * delay_ms, adapt_valves=adapt_valves,
+                control_track_weight=control_weight, chunk_size=chunk_size or None,
+                out_dir=None if out_dir is None else out_dir / "montecarlo",
+                workers=workers, ray_address=ray_address,
+                progress=lambda done, total: bar.update(tid, completed=done, total=total))
         doc = study.summary()
         if out_dir is not None:
             doc["plot_png"] = str(plot_spread(
@@ -145,8 +169,11 @@ def _command(task_name: str) -> Callable[..., None]:
                 rate_hz: float = RateOption, horizon_s: float = HorizonOption,
                 seed: int = SeedOption, delay_ms: float = DelayOption,
                 adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
+                chunk_size: int = ChunkOption, workers: int = WorkersOption,
+                ray_address: str | None = RayOption,
                 out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
         _run(task_name, robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
-             json_out, delay_ms, adapt_valves, control_weight)
+             json_out, delay_ms, adapt_valves, control_weight, chunk_size, workers,
+             ray_address)
 
     return command

@@ -11,7 +11,8 @@ Output folder ``out_dir``:
 Resume: points whose hash is already in ``results.csv`` are skipped (failed ones too, unless
 ``retry_failed``), so an interrupted sweep continues where it stopped.
 
-Backends (the same rows either way; only the timing columns differ):
+Backends (the same rows either way; only the timing columns differ; the pool is
+:func:`artmuscle.parallel.run_jobs`, shared with the chunked Monte-Carlo):
 
 - ``local``: ``workers`` processes started with the ``spawn`` method (JAX is not fork-safe),
   each fed one point at a time over its own pipe (a worker whose parent dies exits). The
@@ -26,11 +27,9 @@ Backends (the same rows either way; only the timing columns differ):
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
-import multiprocessing as mp
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,10 +41,10 @@ import numpy as np
 from artmuscle.design.evaluate import PointResult, evaluate_point, result_columns
 from artmuscle.design.spec import SweepSpec, point_hash, spec_fingerprint
 from artmuscle.errors import ConfigError, InputError
+from artmuscle.parallel import BACKENDS, run_jobs
 
 Evaluate = Callable[[dict[str, Any], int, str, dict[str, float]], PointResult]
 Progress = Callable[[int, int, dict[str, Any]], None]
-BACKENDS = ("local", "ray")
 
 
 @dataclass
@@ -136,146 +135,13 @@ class _ResultsFile:
         self._f.close()
 
 
-# ------------------------------------------------------------------------------- workers
-
-
-def _worker_main(wid: int, evaluate: Evaluate, spec_doc: dict[str, Any], inbox: Any,
-                 outbox: Any) -> None:  # pragma: no cover - runs in a spawned process
-    import artmuscle
-
-    artmuscle.setup()
-    outbox.put(("ready", wid, None, None))
-    while True:
-        try:
-            item = inbox.recv()
-        except EOFError:  # the parent is gone
-            return
-        if item is None:
-            return
-        index, key, values = item
-        outbox.put(("done", wid, key, evaluate(spec_doc, index, key, values)))
-
-
 def _crash_row(index: int, key: str, values: dict[str, float], why: str) -> dict[str, Any]:
     return {"index": index, "hash": key, **values, "status": "failed", "error": why}
 
 
-def _run_local(todo: list[tuple[int, str, dict[str, float]]], spec_doc: dict[str, Any],
-               workers: int, evaluate: Evaluate, sink: Callable[[PointResult], None]) -> None:
-    if workers == 0:
-        for index, key, values in todo:
-            sink(evaluate(spec_doc, index, key, values))
-        return
-    ctx = mp.get_context("spawn")
-    outbox = ctx.SimpleQueue()
-    queue = list(reversed(todo))
-    by_key = {key: (index, values) for index, key, values in todo}
-    procs: dict[int, Any] = {}
-    inboxes: dict[int, Any] = {}
-    holding: dict[int, str | None] = {}
-    next_id = 0
-
-    def start() -> None:
-        nonlocal next_id
-        wid, next_id = next_id, next_id + 1
-        reader, inboxes[wid] = ctx.Pipe(duplex=False)
-        p = ctx.Process(target=_worker_main, args=(wid, evaluate, spec_doc, reader, outbox),
-                        daemon=True)
-        p.start()
-        reader.close()
-        procs[wid], holding[wid] = p, None
-
-    def feed(wid: int) -> None:
-        if queue:
-            item = queue.pop()
-            holding[wid] = item[1]
-            inboxes[wid].send(item)
-        else:
-            holding[wid] = None
-            inboxes[wid].send(None)
-
-    remaining = set(by_key)
-    try:
-        for _ in range(min(workers, len(todo))):
-            start()
-        while remaining:
-            got = False
-            while not outbox.empty():
-                kind, wid, key, res = outbox.get()
-                got = True
-                if kind == "done" and key in remaining:
-                    remaining.discard(key)
-                    sink(res)
-                if wid in procs:
-                    feed(wid)
-            for wid, p in list(procs.items()):
-                if p.is_alive() or not outbox.empty():
-                    continue
-                key = holding.pop(wid, None)
-                procs.pop(wid)
-                inboxes.pop(wid).close()
-                if key is not None and key in remaining:
-                    remaining.discard(key)
-                    index, values = by_key[key]
-                    sink(PointResult(_crash_row(index, key, values,
-                                                f"worker crashed (exit code {p.exitcode}) "
-                                                "while solving this point")))
-                if queue and len(procs) < workers:
-                    start()
-            if remaining and not procs and not queue:
-                break  # nothing left that could deliver them
-            if not got:
-                time.sleep(0.02)
-    finally:
-        for wid, p in procs.items():
-            if p.is_alive():
-                with contextlib.suppress(OSError, ValueError):
-                    inboxes[wid].send(None)
-        for p in procs.values():
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-
-
-def _ray_task(evaluate: Evaluate, spec_doc: dict[str, Any], index: int, key: str,
-              values: dict[str, float]) -> PointResult:  # pragma: no cover - in Ray workers
-    import artmuscle
-
-    artmuscle.setup()
-    return evaluate(spec_doc, index, key, values)
-
-
-def _run_ray(todo: list[tuple[int, str, dict[str, float]]], spec_doc: dict[str, Any],
-             workers: int, ray_address: str | None, evaluate: Evaluate,
-             sink: Callable[[PointResult], None]) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise InputError("--backend ray needs the optional dependency ray "
-                         "(pip install 'ray[default]')") from None
-    started = False
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if ray_address:
-            ray.init(address=ray_address, **kwargs)
-        else:
-            ray.init(num_cpus=max(workers, 1), **kwargs)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
-        pending = {remote.remote(evaluate, spec_doc, i, k, v): (i, k, v) for i, k, v in todo}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                index, key, values = pending.pop(ref)
-                try:
-                    sink(ray.get(ref))
-                except ray.exceptions.RayError as e:
-                    sink(PointResult(_crash_row(index, key, values,
-                                                f"ray task failed: {type(e).__name__}")))
-    finally:
-        if started:
-            ray.shutdown()
+def _crash(args: tuple[Any, ...], why: str) -> PointResult:
+    """The failed row of a point ``(index, key, values)`` whose worker died."""
+    return PointResult(_crash_row(*args, why))
 
 
 # ------------------------------------------------------------------------------- entry
@@ -344,10 +210,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, backend: str = "local",
             progress(counter["n"], len(todo), res.row)
 
     try:
-        if backend == "local":
-            _run_local(todo, spec_doc, workers, evaluate, sink)
-        else:
-            _run_ray(todo, spec_doc, workers, ray_address, evaluate, sink)
+        run_jobs([(t[1], t) for t in todo], evaluate, spec_doc, sink, _crash, backend=backend,
+                 workers=workers, ray_address=ray_address)
     finally:
         sink_file.close()
     rows = _latest(read_results(results_path, sort=False))

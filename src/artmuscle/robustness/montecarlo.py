@@ -17,7 +17,10 @@ distributions of several controllers side by side. Tick times are measured separ
 
 from __future__ import annotations
 
+import hashlib
+import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,16 +31,21 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from artmuscle import __version__
 from artmuscle.control.mpc import make_controller
 from artmuscle.controller import Controller
-from artmuscle.errors import check_range
+from artmuscle.errors import SolverError, check_range
 from artmuscle.ocp import Solution
+from artmuscle.parallel import NpzStore, digest, run_jobs
 from artmuscle.robustness import mismatch as mm
 from artmuscle.tasks import Task, metrics
 from artmuscle.tasks.registry import definition
 
-__all__ = ["MonteCarloResult", "batch_closed_loop", "plot_spread", "run_monte_carlo",
+__all__ = ["MAX_SAMPLES", "MonteCarloResult", "batch_closed_loop", "plot_spread", "run_monte_carlo",
            "summarise", "task_metric", "time_ticks"]
+
+MAX_SAMPLES = 1_000_000  # the most samples of a chunked run
+
 
 def task_metric(task: Task, x_final: Array) -> Array:
     """The task's registered metric of final states ``(..., nx)``, shape ``(...)``
@@ -95,38 +103,135 @@ class MonteCarloResult:
                 "solver_failures": int(self.failures.sum())}
 
 
+def _tree_description(tree: Any) -> list[Any]:
+    """A JSON-able, run-independent description of a pytree: its structure (memory addresses
+    removed) and a digest of every leaf's value."""
+    leaves, treedef = jax.tree.flatten(tree)
+    h = hashlib.sha256()
+    for leaf in leaves:
+        if isinstance(leaf, (jax.Array, np.ndarray, np.generic)):
+            a = np.asarray(leaf)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        else:
+            h.update(_ADDRESS.sub("", repr(leaf)).encode())
+    return [_ADDRESS.sub("", str(treedef)), h.hexdigest()]
+
+
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+
+
+def _run_chunk(context: tuple[Any, ...], start: int, plants: mm.MismatchedPlant,
+               keys: np.ndarray) -> dict[str, Any]:
+    """One chunk of the Monte-Carlo: the closed loop on ``plants`` (stacked, ``B``) with the
+    sensor-noise ``keys (B, 2)``; arrays to store (``xs``, ``us``, ``failures``, ``ts``,
+    ``ys_first`` and, for valve adaptation, ``valve_scale``)."""
+    controller, x0, dt, n_ticks = context
+    tr = jax.block_until_ready(batch_closed_loop(plants, controller, x0, dt, n_ticks,
+                                                 jnp.asarray(keys)))
+    cs = tr.cstate
+    b = keys.shape[0]
+    out = {"start": np.asarray(start), "xs": np.asarray(tr.xs), "us": np.asarray(tr.us),
+           "ts": np.asarray(tr.ts[0]), "ys_first": np.asarray(tr.ys[0]),
+           "failures": (np.asarray(cs.failures) if hasattr(cs, "failures")
+                        else np.zeros(b, dtype=int))}
+    if getattr(cs, "valves", None) is not None:  # MPC with valve adaptation
+        out["valve_scale"] = np.asarray(cs.valves.scale)
+    return out
+
+
+def _crash(args: tuple[Any, ...], why: str) -> dict[str, Any]:
+    return {"start": args[0], "error": why}
+
+
+def _chunks(samples: int, chunk_size: int | None) -> list[tuple[int, int]]:
+    size = int(samples) if not chunk_size else int(chunk_size)
+    return [(i, min(i + size, int(samples))) for i in range(0, int(samples), size)]
+
+
 def run_monte_carlo(task: Task, sol: Solution, controller: Controller, name: str,
                     config: mm.MismatchConfig, samples: int, seed: int = 0,
-                    control_dt_s: float | None = None) -> MonteCarloResult:
+                    control_dt_s: float | None = None, *, chunk_size: int | None = None,
+                    out_dir: str | Path | None = None, workers: int = 0,
+                    ray_address: str | None = None,
+                    progress: Callable[[int, int], None] | None = None) -> MonteCarloResult:
     """Run ``controller`` on ``samples`` plants of ``config`` drawn with ``seed``.
 
-    The plants and the sensor-noise keys depend only on ``(config, samples, seed)``, so the
-    result is reproducible. ``control_dt_s`` defaults to the task's step.
+    The plants and the sensor-noise keys depend only on ``(config, samples, seed)``, and
+    sample ``i``'s plant and key only on ``(seed, i)``, so the result is reproducible and
+    the same sample for sample however it is chunked. ``control_dt_s`` defaults to the
+    task's step.
+
+    Args:
+        chunk_size: samples per ``vmap`` batch (``None`` or 0: one batch).
+        out_dir: store each chunk as ``out_dir/<hash>.npz``, the hash of everything that
+            determines it (robot, task, controller and its options, mismatch config, seed,
+            samples, the chunk's range, rate, code version); chunks found there are loaded,
+            not recomputed (resume).
+        workers: local processes (0: this process); ``ray_address``: run the chunks on this
+            Ray cluster (``"local"``: a local Ray instance of ``workers`` CPUs).
+        progress: ``progress(done, total)`` in chunks, after each chunk (stored ones first).
 
     Raises:
         InputError: a task that is not registered (it has no metric).
+        SolverError: a chunk whose worker died (the others are stored: rerun to resume).
     """
     definition(task)  # an unregistered task has no metric: InputError before any work
     dt = float(task.ocp.dt_s) if control_dt_s is None else float(control_dt_s)
     t_end = float(task.ocp.N * task.ocp.dt_s)
     n_ticks = round(t_end / dt)
     plants = mm.sample_plants(task.arm, config, samples, seed)
-    keys = jax.random.split(jax.random.PRNGKey(int(seed) + 7919), int(samples))
+    keys = np.asarray(jax.random.split(jax.random.PRNGKey(int(seed) + 7919), int(samples)))
     t0 = time.perf_counter()
-    tr = jax.block_until_ready(batch_closed_loop(plants, controller, task.ocp.x0, dt, n_ticks,
-                                                 keys))
+    ranges = _chunks(samples, chunk_size)
+    store = None if out_dir is None else NpzStore(out_dir)
+    base = None if store is None else {
+        "what": "monte-carlo chunk", "version": __version__, "controller": name,
+        "samples": int(samples), "seed": int(seed), "dt_s": dt, "n_ticks": n_ticks,
+        "task": task.name, "config": config.model_dump(mode="json"),
+        "trees": _tree_description((task.arm, task.ocp, controller, plants))}
+    hashes = [f"c{i:05d}-" + (digest({**base, "range": r}) if base else "")
+              for i, r in enumerate(ranges)]
+    done: dict[int, dict[str, Any]] = {}
+    for h, (lo, _) in zip(hashes, ranges, strict=True):
+        if store is not None and store.has(h):
+            done[lo] = store.load(h)
+            if progress is not None:
+                progress(len(done), len(ranges))
+    reused = len(done)
+    by_start = dict(zip((r[0] for r in ranges), hashes, strict=True))
+
+    def sink(res: dict[str, Any]) -> None:
+        if "error" in res:
+            raise SolverError(f"Monte-Carlo chunk from sample {res['start']}: {res['error']} "
+                              "(the finished chunks are stored; rerun to resume)")
+        lo = int(res["start"])
+        if store is not None:
+            store.save(by_start[lo], res)
+        done[lo] = res
+        if progress is not None:
+            progress(len(done), len(ranges))
+
+    def slice_(lo: int, hi: int) -> mm.MismatchedPlant:  # samples lo..hi-1 of every array
+        return jax.tree.map(lambda a: a[lo:hi] if eqx.is_array(a) else a, plants)
+
+    jobs = [(h, (lo, slice_(lo, hi), keys[lo:hi]))
+            for h, (lo, hi) in zip(hashes, ranges, strict=True) if lo not in done]
+    run_jobs(jobs, _run_chunk, (controller, task.ocp.x0, dt, n_ticks), sink, _crash,
+             backend="ray" if ray_address else "local", workers=int(workers),
+             ray_address=None if ray_address in (None, "local") else ray_address)
     wall = time.perf_counter() - t0
-    xs = np.asarray(tr.xs)
-    cs = tr.cstate
-    failures = (np.asarray(cs.failures) if hasattr(cs, "failures")
-                else np.zeros(int(samples), dtype=int))
-    extra: dict[str, Any] = {"ys_first": np.asarray(tr.ys[0])}
-    if getattr(cs, "valves", None) is not None:  # MPC with valve adaptation
-        extra["valve_scale_estimate"] = np.asarray(cs.valves.scale)
+    parts = [done[lo] for lo, _ in ranges]
+    xs = np.concatenate([p["xs"] for p in parts])
+    extra: dict[str, Any] = {"ys_first": parts[0]["ys_first"], "chunks": len(ranges),
+                             "chunks_computed": len(jobs), "chunks_reused": reused}
+    if "valve_scale" in parts[0]:
+        extra["valve_scale_estimate"] = np.concatenate([p["valve_scale"] for p in parts])
     return MonteCarloResult(
-        controller=name, task=task, metrics=np.asarray(task_metric(task, tr.xs[:, -1])),
-        nominal_metric=float(task_metric(task, sol.xs[-1])), ts=np.asarray(tr.ts[0]),
-        xs=xs, us=np.asarray(tr.us), failures=failures, wall_s=wall, extra=extra)
+        controller=name, task=task, metrics=np.asarray(task_metric(task, jnp.asarray(xs[:, -1]))),
+        nominal_metric=float(task_metric(task, sol.xs[-1])), ts=parts[0]["ts"],
+        xs=xs, us=np.concatenate([p["us"] for p in parts]),
+        failures=np.concatenate([p["failures"] for p in parts]), wall_s=wall, extra=extra)
 
 
 def time_ticks(controller: Controller, x0: Array, ys: np.ndarray, dt_s: float,
@@ -231,23 +336,37 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
               samples: int = 16, seed: int = 0, rate_hz: float = 100.0, horizon_s: float = 0.5,
               iterations: int = 1, timed_ticks: int | None = 200,
               delay_s: float = 0.0, adapt_valves: bool = False,
-              control_track_weight: float = 1.0) -> Study:
+              control_track_weight: float = 1.0, chunk_size: int | None = None,
+              out_dir: str | Path | None = None, workers: int = 0,
+              ray_address: str | None = None,
+              progress: Callable[[int, int], None] | None = None) -> Study:
     """Build ``controller_name`` for the solved task, run the Monte-Carlo, time the ticks.
 
     MPC options: ``delay_s`` the command delay it compensates (0 = none), ``adapt_valves``
-    online valve adaptation, ``control_track_weight`` the weight of ``|u - u*|^2`` (1/bar^2)."""
-    check_range("--samples", samples, 1, 4096)
+    online valve adaptation, ``control_track_weight`` the weight of ``|u - u*|^2`` (1/bar^2).
+    ``chunk_size``, ``out_dir``, ``workers``, ``ray_address``, ``progress``: how the samples
+    are run (:func:`run_monte_carlo`); one batch is capped at 4096 samples, a chunked run at
+    ``MAX_SAMPLES``."""
+    check_range("--samples", samples, 1, MAX_SAMPLES if chunk_size else 4096)
+    if chunk_size is not None:
+        check_range("--chunk-size", chunk_size, 0, 4096)
+    check_range("--workers", workers, 0, 1024)
     check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
     controller = make_controller(controller_name, task, sol, horizon_s=horizon_s,
                                  rate_hz=rate_hz, iterations=iterations, delay_s=delay_s,
                                  adapt_valves=adapt_valves,
                                  control_track_weight=control_track_weight)
     dt = 1.0 / rate_hz
-    res = run_monte_carlo(task, sol, controller, controller_name, config, samples, seed, dt)
+    res = run_monte_carlo(task, sol, controller, controller_name, config, samples, seed, dt,
+                          chunk_size=chunk_size, out_dir=out_dir, workers=workers,
+                          ray_address=ray_address, progress=progress)
     timing = time_ticks(controller, task.ocp.x0, res.extra["ys_first"], dt, timed_ticks)
     res.extra["settings"] = {"rate_hz": rate_hz, "horizon_s": horizon_s, "seed": seed,
                              "iterations_per_tick": iterations,
                              "delay_compensation_ms": 1e3 * delay_s,
                              "adapt_valves": adapt_valves,
-                             "control_track_weight": control_track_weight}
+                             "control_track_weight": control_track_weight,
+                             "chunk_size": chunk_size or samples, "chunks": res.extra["chunks"],
+                             "chunks_computed": res.extra["chunks_computed"],
+                             "chunks_reused": res.extra["chunks_reused"]}
     return Study(task=task, solution=sol, result=res, timing=timing, config=config)

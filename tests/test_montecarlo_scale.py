@@ -1,0 +1,97 @@
+"""The chunked, resumable Monte-Carlo: same samples as one batch, resume, progress, CLI."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from artmuscle.cli import app
+from artmuscle.config import load_robot
+from artmuscle.control.mpc import OpenLoopReplay
+from artmuscle.robustness import mismatch as mm
+from artmuscle.robustness import montecarlo as mc
+from artmuscle.tasks import make_task
+
+SAMPLES, CHUNK = 8, 4
+
+
+@pytest.fixture(scope="module")
+def planned():
+    """A short reach and the rollout of its guess as the plan (no solve), open loop."""
+    task = make_task("reach", load_robot("thesis_arm_2dof"), horizon_s=0.2)
+    plan = SimpleNamespace(xs=task.ocp.rollout(task.us0), us=task.us0)
+    return task, plan, OpenLoopReplay.from_solution(task, plan)
+
+
+def _run(planned, **kw):
+    task, plan, ctrl = planned
+    return mc.run_monte_carlo(task, plan, ctrl, "open-loop", mm.PRESETS["nominal"], SAMPLES,
+                              3, **kw)
+
+
+@pytest.fixture(scope="module")
+def one_batch(planned):
+    return _run(planned)
+
+
+def test_chunked_equals_one_batch_sample_for_sample(planned, one_batch):
+    chunked = _run(planned, chunk_size=CHUNK)
+    assert chunked.extra["chunks"] == SAMPLES // CHUNK
+    np.testing.assert_allclose(chunked.xs, one_batch.xs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(chunked.metrics, one_batch.metrics, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(chunked.us, one_batch.us)
+    assert np.ptp(chunked.metrics) > 1e-4  # the samples differ: not one plant repeated
+
+
+def test_resume_after_a_kill_computes_only_the_missing_chunks(planned, one_batch, tmp_path):
+    calls = []
+
+    def killer(done, total):
+        calls.append((done, total))
+        if done == 1:
+            raise KeyboardInterrupt  # the run is killed after its first chunk
+
+    with pytest.raises(KeyboardInterrupt):
+        _run(planned, chunk_size=CHUNK // 2, out_dir=tmp_path, progress=killer)
+    assert len(list(tmp_path.glob("*.npz"))) == 1 and not list(tmp_path.glob(".*tmp*"))
+    seen = []
+    res = _run(planned, chunk_size=CHUNK // 2, out_dir=tmp_path,
+               progress=lambda d, t: seen.append((d, t)))
+    assert res.extra["chunks_reused"] == 1 and res.extra["chunks_computed"] == 3
+    assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]  # progress: one call per chunk
+    np.testing.assert_allclose(res.metrics, one_batch.metrics, rtol=1e-9, atol=1e-12)
+    again = _run(planned, chunk_size=CHUNK // 2, out_dir=tmp_path)
+    assert again.extra["chunks_computed"] == 0  # all stored
+    np.testing.assert_array_equal(again.xs, res.xs)
+
+
+def test_a_changed_option_recomputes(planned, tmp_path):
+    task, plan, ctrl = planned
+    _run(planned, chunk_size=CHUNK, out_dir=tmp_path)
+    other = mc.run_monte_carlo(task, plan, ctrl, "open-loop", mm.PRESETS["nominal"], SAMPLES,
+                               4, chunk_size=CHUNK, out_dir=tmp_path)  # another seed
+    assert other.extra["chunks_computed"] == SAMPLES // CHUNK
+    assert len(list(tmp_path.glob("*.npz"))) == 2 * SAMPLES // CHUNK
+
+
+@pytest.mark.slow(minutes=2)
+def test_cli_chunked_resumable_with_progress(tmp_path):
+    args = ["mpc", "reach", "--controller", "open-loop", "--samples", "4",
+            "--chunk-size", "2", "--out", str(tmp_path), "--json"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["samples"] == 4 and doc["chunks"] == 2 and doc["chunks_computed"] == 2
+    assert "monte carlo" in result.stderr
+    assert len(list((tmp_path / "montecarlo").glob("*.npz"))) == 2
+    again = json.loads(CliRunner().invoke(app, args).stdout)
+    assert again["chunks_reused"] == 2 and again["task_metric_mean"] == doc["task_metric_mean"]
+
+
+def test_cli_bad_chunk_size_exits_2():
+    result = CliRunner().invoke(app, ["mpc", "reach", "--chunk-size", "-1", "--json"])
+    assert result.exit_code == 2 and "--chunk-size" in result.output
