@@ -95,3 +95,11 @@ def test_cli_chunked_resumable_with_progress(tmp_path):
 def test_cli_bad_chunk_size_exits_2():
     result = CliRunner().invoke(app, ["mpc", "reach", "--chunk-size", "-1", "--json"])
     assert result.exit_code == 2 and "--chunk-size" in result.output
+
+
+@pytest.mark.slow(minutes=1)
+def test_local_processes_give_the_same_samples(planned, one_batch):
+    """Two spawned workers (the design sweeps' pool): float64 kept, samples unchanged."""
+    res = _run(planned, chunk_size=CHUNK, workers=2)
+    assert res.extra["chunks_computed"] == SAMPLES // CHUNK
+    np.testing.assert_allclose(res.xs, one_batch.xs, rtol=1e-9, atol=1e-12)

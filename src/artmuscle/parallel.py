@@ -2,7 +2,9 @@
 
 The generic part of the design sweeps (:mod:`artmuscle.design.runner`) and the chunked
 Monte-Carlo (:mod:`artmuscle.robustness.montecarlo`): a job is ``(key, args)``, evaluated as
-``evaluate(context, *args)`` by a picklable top-level function; each result is handed to
+``evaluate(context, *args)`` by a picklable top-level function (in a worker, ``context``
+and ``args`` are unpickled after :func:`artmuscle.setup`, so JAX arrays in them keep their
+64-bit precision); each result is handed to
 ``sink`` in this process as it arrives (the caller writes it under its key, so an
 interrupted run resumes by skipping the keys already stored).
 
@@ -29,6 +31,7 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import pickle
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -81,11 +84,12 @@ class NpzStore:
 # ------------------------------------------------------------------------------- local
 
 
-def _worker_main(wid: int, evaluate: Evaluate, context: Any, inbox: Any,
+def _worker_main(wid: int, evaluate: Evaluate, context_blob: bytes, inbox: Any,
                  outbox: Any) -> None:  # pragma: no cover - runs in a spawned process
     import artmuscle
 
     artmuscle.setup()
+    context = pickle.loads(context_blob)  # after setup: JAX arrays keep float64
     outbox.put(("ready", wid, None, None))
     while True:
         try:
@@ -105,6 +109,7 @@ def _run_local(jobs: Sequence[Job], evaluate: Evaluate, context: Any, workers: i
             sink(evaluate(context, *args))
         return
     ctx = mp.get_context("spawn")
+    blob = pickle.dumps(context)
     outbox = ctx.SimpleQueue()
     queue = list(reversed(jobs))
     by_key = dict(jobs)
@@ -117,7 +122,7 @@ def _run_local(jobs: Sequence[Job], evaluate: Evaluate, context: Any, workers: i
         nonlocal next_id
         wid, next_id = next_id, next_id + 1
         reader, inboxes[wid] = ctx.Pipe(duplex=False)
-        p = ctx.Process(target=_worker_main, args=(wid, evaluate, context, reader, outbox),
+        p = ctx.Process(target=_worker_main, args=(wid, evaluate, blob, reader, outbox),
                         daemon=True)
         p.start()
         reader.close()
@@ -176,12 +181,12 @@ def _run_local(jobs: Sequence[Job], evaluate: Evaluate, context: Any, workers: i
 # ------------------------------------------------------------------------------- ray
 
 
-def _ray_task(evaluate: Evaluate, context: Any, args: tuple[Any, ...]
+def _ray_task(evaluate: Evaluate, context_blob: bytes, args_blob: bytes
               ) -> Any:  # pragma: no cover - in Ray workers
     import artmuscle
 
     artmuscle.setup()
-    return evaluate(context, *args)
+    return evaluate(pickle.loads(context_blob), *pickle.loads(args_blob))
 
 
 def _run_ray(jobs: Sequence[Job], evaluate: Evaluate, context: Any, workers: int,
@@ -201,8 +206,9 @@ def _run_ray(jobs: Sequence[Job], evaluate: Evaluate, context: Any, workers: int
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
-        context_ref = ray.put(context)
-        pending = {remote.remote(evaluate, context_ref, args): args for _, args in jobs}
+        context_ref = ray.put(pickle.dumps(context))
+        pending = {remote.remote(evaluate, context_ref, pickle.dumps(args)): args
+                   for _, args in jobs}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
