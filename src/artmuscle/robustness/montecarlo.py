@@ -78,7 +78,7 @@ class MonteCarloResult:
         nominal_metric: the metric of the nominal solution (what the model predicts).
         ts: ``(N+1,)`` tick times, s. xs: ``(B, N+1, nx)`` true states. us: ``(B, N, 2n)``
         commands sent, Pa. failures: ``(B,)`` MPC solve failures (0 for the others).
-        wall_s: wall time of the batch (compile included).
+        wall_s: wall time of this run's chunks (compile included; stored chunks are loaded).
     """
 
     controller: str
@@ -185,13 +185,11 @@ def run_monte_carlo(task: Task, sol: Solution, controller: Controller, name: str
     t0 = time.perf_counter()
     ranges = _chunks(samples, chunk_size)
     store = None if out_dir is None else NpzStore(out_dir)
-    base = None if store is None else {
+    hashes = _chunk_keys(ranges, None if store is None else {
         "what": "monte-carlo chunk", "version": __version__, "controller": name,
         "samples": int(samples), "seed": int(seed), "dt_s": dt, "n_ticks": n_ticks,
         "task": task.name, "config": config.model_dump(mode="json"),
-        "trees": _tree_description((task.arm, task.ocp, controller, plants))}
-    hashes = [f"c{i:05d}-" + (digest({**base, "range": r}) if base else "")
-              for i, r in enumerate(ranges)]
+        "trees": _tree_description((task.arm, task.ocp, controller, plants))})
     done: dict[int, dict[str, Any]] = {}
     for h, (lo, _) in zip(hashes, ranges, strict=True):
         if store is not None and store.has(h):
@@ -220,18 +218,30 @@ def run_monte_carlo(task: Task, sol: Solution, controller: Controller, name: str
     run_jobs(jobs, _run_chunk, (controller, task.ocp.x0, dt, n_ticks), sink, _crash,
              backend="ray" if ray_address else "local", workers=int(workers),
              ray_address=None if ray_address in (None, "local") else ray_address)
-    wall = time.perf_counter() - t0
-    parts = [done[lo] for lo, _ in ranges]
+    res = _assemble(task, sol, name, [done[lo] for lo, _ in ranges],
+                    time.perf_counter() - t0)
+    res.extra.update(chunks_computed=len(jobs), chunks_reused=reused)
+    return res
+
+
+def _chunk_keys(ranges: list[tuple[int, int]], base: dict[str, Any] | None) -> list[str]:
+    """``c<index>-<hash of base and the chunk's range>`` per chunk (no hash without a store)."""
+    return [f"c{i:05d}-" + (digest({**base, "range": r}) if base else "")
+            for i, r in enumerate(ranges)]
+
+
+def _assemble(task: Task, sol: Solution, name: str, parts: list[dict[str, Any]],
+              wall_s: float) -> MonteCarloResult:
+    """The result of the chunks ``parts`` (in sample order)."""
     xs = np.concatenate([p["xs"] for p in parts])
-    extra: dict[str, Any] = {"ys_first": parts[0]["ys_first"], "chunks": len(ranges),
-                             "chunks_computed": len(jobs), "chunks_reused": reused}
+    extra: dict[str, Any] = {"ys_first": parts[0]["ys_first"], "chunks": len(parts)}
     if "valve_scale" in parts[0]:
         extra["valve_scale_estimate"] = np.concatenate([p["valve_scale"] for p in parts])
     return MonteCarloResult(
         controller=name, task=task, metrics=np.asarray(task_metric(task, jnp.asarray(xs[:, -1]))),
         nominal_metric=float(task_metric(task, sol.xs[-1])), ts=parts[0]["ts"],
         xs=xs, us=np.concatenate([p["us"] for p in parts]),
-        failures=np.concatenate([p["failures"] for p in parts]), wall_s=wall, extra=extra)
+        failures=np.concatenate([p["failures"] for p in parts]), wall_s=wall_s, extra=extra)
 
 
 def time_ticks(controller: Controller, x0: Array, ys: np.ndarray, dt_s: float,
