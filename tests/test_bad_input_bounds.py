@@ -42,7 +42,14 @@ for name, args in json.load(open(sys.argv[1])):
     r = runner.invoke(app, args)
     out.append({"name": name, "code": r.exit_code, "seconds": time.perf_counter() - t0,
                 "output": r.output[-2000:]})
-out.append({"peak_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss})
+# VmHWM, not ru_maxrss: Linux keeps ru_maxrss across exec, so it would count the pytest
+# worker this child was forked from (3 GB late in a full run); VmHWM belongs to this image.
+try:
+    hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")]
+    peak_kb = int(hwm[0].split()[1])
+except (OSError, IndexError, ValueError):
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+out.append({"peak_rss_kb": peak_kb})
 print(json.dumps(out))
 """
 
