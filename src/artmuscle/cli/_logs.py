@@ -244,3 +244,26 @@ def log_reading(arm: Arm, mapping: list[str] | None, time_col: str | None,
                       time_col=time_col, time_col_of=parse_assignments("--time-col-of",
                                                                        time_col_of),
                       time_unit=time_unit, max_samples=max_samples, topic=topic)
+
+
+@dataclass(frozen=True)
+class LogSetup:
+    """What ``identify`` and ``predict`` build from their shared flags: the robot's arm, how to
+    read the logs, the held joints' angles (rad) and the moving joints' indices."""
+
+    arm: Arm
+    reading: LogReading
+    hold_rad: dict[int, float]
+    moving: tuple[int, ...]
+
+
+def log_setup(robot: str, joint: list[str] | None, hold: list[str] | None,
+              mapping: list[str] | None, time_col: str | None, time_col_of: list[str] | None,
+              time_unit: str, max_samples: int, topic: str | None) -> LogSetup:
+    """Check the shared flags of ``identify`` / ``predict`` and build :class:`LogSetup`."""
+    from artmuscle.config import load_robot
+
+    arm = load_robot(robot)
+    reading = log_reading(arm, mapping, time_col, time_col_of, time_unit, max_samples, topic)
+    hold_rad = hold_angles(arm.joint_names, hold)
+    return LogSetup(arm, reading, hold_rad, moving_joints(arm.joint_names, joint, hold_rad))

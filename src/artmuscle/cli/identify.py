@@ -59,9 +59,7 @@ from artmuscle.cli._logs import (
     check_holdout_tokens,
     check_work,
     decimated,
-    hold_angles,
-    log_reading,
-    moving_joints,
+    log_setup,
     warn_constant,
 )
 
@@ -126,7 +124,7 @@ def register(app: typer.Typer) -> None:
         """Fit model parameters to logged motion by simulation error; predict held-out logs."""
 
         def go() -> None:
-            from artmuscle.config import load_robot, robot_config
+            from artmuscle.config import robot_config
             from artmuscle.errors import check_range
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify.params import free_parameters
@@ -139,13 +137,12 @@ def register(app: typer.Typer) -> None:
             if substeps is not None:
                 check_range("--substeps", substeps, 1, 100)
             cfg = robot_config(robot)
-            arm = load_robot(robot)
-            reading = log_reading(arm, mapping, time_col, time_col_of, time_unit, max_samples,
-                                  topic)
+            setup = log_setup(robot, joint, hold, mapping, time_col, time_col_of, time_unit,
+                              max_samples, topic)
+            arm, reading, hold_rad, moving = (setup.arm, setup.reading, setup.hold_rad,
+                                              setup.moving)
             out_dir = prepare_out(out)
             names = arm.joint_names
-            hold_rad = hold_angles(names, hold)
-            moving = moving_joints(names, joint, hold_rad)
             free_list = None
             if free:
                 free_list = [e for item in free for e in item.split(",") if e.strip()]

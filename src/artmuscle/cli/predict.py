@@ -44,9 +44,7 @@ from artmuscle.cli._logs import (
     TopicOption,
     check_work,
     decimated,
-    hold_angles,
-    log_reading,
-    moving_joints,
+    log_setup,
 )
 
 
@@ -83,20 +81,19 @@ def register(app: typer.Typer) -> None:
         """Simulate a robot description under logged commands and score it (no fitting)."""
 
         def go() -> None:
-            from artmuscle.config import load_robot
+
             from artmuscle.errors import check_range
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify import report
 
             if substeps is not None:
                 check_range("--substeps", substeps, 1, 100)
-            arm = load_robot(robot)
-            reading = log_reading(arm, mapping, time_col, time_col_of, time_unit, max_samples,
-                                  topic)
+            setup = log_setup(robot, joint, hold, mapping, time_col, time_col_of, time_unit,
+                              max_samples, topic)
+            arm, reading, hold_rad, moving = (setup.arm, setup.reading, setup.hold_rad,
+                                              setup.moving)
             out_dir = prepare_out(out)
             names = arm.joint_names
-            hold_rad = hold_angles(names, hold)
-            moving = moving_joints(names, joint, hold_rad)
             read = [reading.read(a) for a in logs]
             sub = check_work(read, substeps, fit_mod.default_substeps)
             thinned = decimated(read)
