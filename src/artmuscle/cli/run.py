@@ -42,7 +42,8 @@ def run(
                                               "ready this long after it started sends the "
                                               "plan's command instead (counted), ms "
                                               "(default 0.8 periods)."),
-    log: Path = typer.Option(None, "--log", help="Write the per-tick CSV log here."),
+    log: Path = typer.Option(None, "--log", help="Write the per-tick log here: CSV, or ROS 2 "
+                                                 "JointState topics for a .mcap file."),
     limit_action: str = typer.Option("zero-all", "--limit-action",
                                      help="Joint-limit guard: zero-all or vent-agonist."),
     slew_bar_s: float = typer.Option(100.0, "--slew-bar-s",
@@ -77,6 +78,7 @@ def run(
         from artmuscle.hardware.driver import ModuleDriver, parse_address
         from artmuscle.hardware.loop import LoopConfig, run_loop
         from artmuscle.hardware.plans import build_task_plan, is_task_spec, task_metric
+        from artmuscle.io.mcap_log import csv_log_path, csv_to_mcap
 
         address = parse_address(device, "--device")
         if byte_order not in ("little", "big"):
@@ -96,6 +98,7 @@ def run(
                          spin_us=spin_us, ride_through=tuple(ride_through or ()))
         if log is not None and not log.parent.exists():
             raise InputError(f"--log {log}: directory {log.parent} does not exist")
+        log_path = csv_log_path(log)  # an MCAP log is streamed as CSV, converted at the end
         lc = build_controller(controller, arm) if plan is None else None
         name = plan.name if plan is not None else lc.name
         err_console.print(f"compiling {name} and initialising {address[0]}:{address[1]} "
@@ -104,13 +107,15 @@ def run(
                           error_words=1, period_ms=period_ms, byte_order=byte_order,  # type: ignore[arg-type]
                           n_muscles=arm.n_muscles) as drv:
             if plan is None:
-                report, _ = run_loop(drv, arm, lc.controller, cfg, log_path=log,
+                report, _ = run_loop(drv, arm, lc.controller, cfg, log_path=log_path,
                                      reference=lc.reference, keep_log=False)
             else:
-                report, trace = run_loop(drv, arm, plan.controller, cfg, log_path=log,
+                report, trace = run_loop(drv, arm, plan.controller, cfg, log_path=log_path,
                                          fallback=plan.fallback)
         doc = {"robot": arm.name, "device": device, "controller": name,
                **report.to_dict()}
+        if log_path != log:
+            doc["log"] = str(csv_to_mcap(log_path, log, arm.joint_names, remove=True))
         if plan is not None:
             doc["task"] = plan.task.name
             doc["task_metric"] = task_metric(plan.task, trace.q_rad, trace.dq_rad_s,

@@ -7,7 +7,8 @@ first: ``pdes1`` = shoulder agonist); extra columns (``label``, ``late``) are ig
 
 ROS logs (``.bag``, ``.mcap``, ``.db3``, rosbag2 folders; optional package ``rosbags``) are
 read from one ``sensor_msgs/JointState`` topic, mapped the same way (see
-:mod:`artmuscle.io.rosbag` for their column names: ``EF``, ``effort[6]``, ...).
+:mod:`artmuscle.io.rosbag` for their column names: ``EF``, ``effort[6]``, ...); a log in
+artmuscle's own ROS layout (``run --log x.mcap``) needs no mapping.
 
 Foreign logs are read through a mapping ``SIGNAL=COLUMN`` (CLI ``--map``), where ``SIGNAL`` is
 a signal name whose suffix gives the unit of that column:
@@ -52,7 +53,7 @@ import numpy as np
 from artmuscle.errors import InputError
 from artmuscle.io.columns import Column, read_columns, read_header
 from artmuscle.io.rosbag import TIME_COLUMN as ROS_TIME_COLUMN
-from artmuscle.io.rosbag import is_ros_log, read_joint_states
+from artmuscle.io.rosbag import is_ros_log, native_mapping, read_joint_states, time_column_of
 from artmuscle.io.trajectory import log_columns
 from artmuscle.units import PA_PER_BAR
 
@@ -381,9 +382,12 @@ def read_log(source: LogSource | str, n_joints: int, *, mapping: dict[str, str] 
         if time_col is not None or time_col_of or time_unit != "s":
             raise InputError(f"log {label!r}: --time-col, --time-col-of and --time-unit apply "
                              f"to CSV logs; a ROS log's time is its header stamps (ns)")
+        if not mapping:
+            mapping = native_mapping(src.path, label, n_joints)
         header, cols = read_joint_states(src.path, label, topic, list((mapping or {}).values()))
         signals = _signals(header, mapping, label, n_joints)
-        times = _time_columns(signals, header, label, ROS_TIME_COLUMN, None)
+        times = _time_columns(signals, header, label, ROS_TIME_COLUMN,
+                              {s: time_column_of(c) for s, c in (mapping or {}).items()})
     else:
         header = read_header(src.path, label)
         signals = _signals(header, mapping, label, n_joints)
