@@ -107,3 +107,29 @@ def test_cli_export_mjcf(tmp_path):
 
 def test_embedded_names_cover_the_tested_arms():
     assert set(ARMS) <= set(embedded_robots())
+
+
+@pytest.mark.parametrize("name, load", [("thesis_arm_2dof", 0.0), ("thesis_arm_7dof", 0.7)])
+def test_exported_xml_has_the_chain_dynamics_to_1e9(name, load):
+    """The MJCF text itself (not only the compiled spec), loaded by ``mujoco.MjModel``, has the
+    chain's mass matrix, bias forces and forward dynamics to 1e-9, for both embedded arms."""
+    from artmuscle.model import chain as ch
+
+    arm = load_robot(name).with_load(load)
+    model = mujoco.MjModel.from_xml_string(arm_to_mjcf(arm))
+    data = mujoco.MjData(model)
+    n = arm.n_joints
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        q, dq, tau = rng.uniform(-1.2, 1.2, n), rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
+        data.qpos[:], data.qvel[:], data.qfrc_applied[:] = q, dq, tau
+        mujoco.mj_forward(model, data)
+        m_mj = np.zeros((n, n))
+        mujoco.mj_fullM(model, m_mj, data.qM) if hasattr(data, "qM") else \
+            mujoco.mj_fullM(model, data, m_mj)
+        np.testing.assert_allclose(ch.mass_matrix(arm.chain, jnp.array(q)), m_mj, atol=1e-9)
+        np.testing.assert_allclose(ch.bias_forces(arm.chain, jnp.array(q), jnp.array(dq)),
+                                   data.qfrc_bias, atol=1e-9)
+        np.testing.assert_allclose(
+            ch.forward_dynamics(arm.chain, jnp.array(q), jnp.array(dq), jnp.array(tau)),
+            data.qacc, atol=1e-9 * (1 + np.abs(data.qacc).max()))

@@ -123,7 +123,7 @@ def test_a_corrupt_bag_is_input_error(tmp_path):
 
 
 @pytest.mark.slow(minutes=2)
-def test_identify_on_a_rosbag2_gives_the_csv_parameters(logs):
+def test_identify_on_a_rosbag2_and_an_mcap_file_gives_the_csv_parameters(logs):
     import json
 
     from typer.testing import CliRunner
@@ -133,15 +133,16 @@ def test_identify_on_a_rosbag2_gives_the_csv_parameters(logs):
     common = ["--joint", "elbow", "--hold", "shoulder=0", "--free",
               "damping_nms_rad,eps0_agonist", "--starts", "1", "--max-steps", "8", "--json"]
     docs = []
-    for args in ([str(logs["csv"])],
-                 [str(logs["mcap"]), "--topic", "/joint_states",
-                  *[a for k, v in MAPPING.items() for a in ("--map", f"{k}={v}")]]):
+    ros = ["--topic", "/joint_states",
+           *[a for k, v in MAPPING.items() for a in ("--map", f"{k}={v}")]]
+    bare_mcap = next(Path(logs["mcap"]).glob("*.mcap"))  # a standalone .mcap file
+    for args in ([str(logs["csv"])], [str(logs["sqlite3"]), *ros], [str(bare_mcap), *ros]):
         r = CliRunner().invoke(app, ["identify", *args, *common])
         assert r.exit_code == 0, r.output
         text = r.stdout
         docs.append(json.loads(text[text.index("{"):text.rindex("}") + 1]))
-    assert docs[0]["parameters"] == docs[1]["parameters"]
-    assert docs[1]["decimated"] == {}
+    assert docs[0]["parameters"] == docs[1]["parameters"] == docs[2]["parameters"]
+    assert docs[1]["decimated"] == docs[2]["decimated"] == {}
 
 
 def test_identify_cli_names_a_missing_topic(logs):

@@ -27,9 +27,11 @@ With this routing the tendon length is the model's muscle length ``l0 (1 - eps(q
 (exact for a constant pulley; a ``pulley_radius_slope_m_rad`` is not represented). MuJoCo
 itself sees joint torques: the tendons carry no actuator, stiffness or damping.
 
-Precision: :func:`build_spec` holds every number exactly (``spec.compile()`` is the model the
-cross-check uses); MuJoCo's XML writer prints 6 significant digits, so the MJCF text of
-:func:`arm_to_mjcf` is exact only to about 1e-6 relative (sub-micron for this arm).
+Precision: :func:`build_spec` holds every number exactly. MuJoCo's XML writer prints 6
+significant digits, so :func:`arm_to_mjcf` rewrites the numbers of the rigid bodies (body
+positions, inertials as ``fullinertia``, joint axes, load, ``ee`` site) at full precision: the
+MJCF text loaded by ``mujoco.MjModel.from_xml_string`` has the chain's dynamics to 1e-9
+(``tests/test_mjcf.py``); geoms and tendon sites (viewing only) keep 6 digits.
 """
 
 from __future__ import annotations
@@ -239,11 +241,52 @@ def build_spec(model: Arm | Chain, name: str | None = None) -> mujoco.MjSpec:
     return spec
 
 
+def _num(values: Any) -> str:
+    """Numbers as MJCF text, each with the 17 digits that round-trip a float64."""
+    return " ".join(repr(float(v)) for v in np.ravel(values))
+
+
+def _exact_rigid_bodies(xml: str, chain: Chain) -> str:
+    """``xml`` with every number of the rigid bodies at full precision: body positions,
+    inertials (``fullinertia``, replacing the writer's 6-digit ``quat`` + ``diaginertia``),
+    joint axes, the load and the ``ee`` site (MuJoCo's writer prints 6 digits)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    bodies = {b.get("name"): b for b in root.iter("body")}
+    for i in range(chain.n):
+        body = bodies[f"link{i + 1}"]
+        body.set("pos", _num(chain.joint_offsets_m[i]))
+        inertial = body.find("inertial")
+        if inertial is not None:
+            m = np.asarray(chain.link_inertia_kg_m2[i], dtype=float)
+            for key in ("quat", "diaginertia"):
+                inertial.attrib.pop(key, None)
+            inertial.set("pos", _num(chain.link_com_m[i]))
+            inertial.set("mass", _num(max(float(chain.link_mass_kg[i]), 1e-12)))
+            inertial.set("fullinertia", _num([m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2],
+                                              m[1, 2]]))
+        joint = body.find("joint")
+        if joint is not None:
+            joint.set("axis", _num(chain.joint_axes[i]))
+    ee = _num(chain.ee_offset_m)
+    if "load" in bodies:
+        bodies["load"].set("pos", ee)
+        bodies["load"].find("inertial").set("mass", _num(chain.load_mass_kg))  # type: ignore[union-attr]
+    for site in root.iter("site"):
+        if site.get("name") == "ee":
+            site.set("pos", ee)
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
 def arm_to_mjcf(model: Arm | Chain, name: str | None = None) -> str:
-    """MJCF XML text of :func:`build_spec` (loadable by ``mujoco.MjModel.from_xml_string``)."""
+    """MJCF XML text of :func:`build_spec` (loadable by ``mujoco.MjModel.from_xml_string``),
+    its rigid bodies at full precision (the geoms and tendons at MuJoCo's 6 digits)."""
     spec = build_spec(model, name)
     spec.compile()
-    return spec.to_xml()
+    chain = model.chain if isinstance(model, Arm) else model
+    return _exact_rigid_bodies(spec.to_xml(), chain)
 
 
 def chain_to_mjcf(chain: Chain, name: str = "arm") -> str:
