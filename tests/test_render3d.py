@@ -124,3 +124,32 @@ def test_render_mp4(tmp_path):
     assert res.exit_code == 0, res.output
     with av.open(str(out)) as container:
         assert sum(1 for _ in container.decode(video=0)) == 11
+
+
+def test_arm_animation_is_3d_where_mujoco_renders_else_the_2d_figure(tmp_path, monkeypatch):
+    """demo and the report's throw: MuJoCo's 3-D GIF when GL works, the 2-D GIF otherwise."""
+    from PIL import Image
+
+    from artmuscle.model import chain as ch
+    from artmuscle.report import render3d
+
+    arm = load_robot("thesis_arm_2dof")
+    t = np.linspace(0.0, 0.4, 21)
+    q = np.stack([0.5 * t, 1.0 * t], axis=1)
+    p = np.full((21, 4), 2e5)
+    points = np.stack([np.asarray(ch.forward_kinematics(arm.chain, qq)) for qq in q])
+    _gl_or_skip()
+    path, view = render3d.arm_animation(tmp_path / "a.gif", arm, t, q, p, points, fps=10)
+    assert view == "3d"
+    with Image.open(path) as im:
+        assert im.n_frames == 5 and im.size == (480, 360)  # the 3-D view's frame
+    def no_gl():
+        raise render3d.RenderUnavailableError("no GL")
+
+    monkeypatch.setattr(render3d, "_mujoco", no_gl)
+    path, view = render3d.arm_animation(tmp_path / "b.gif", arm, t, q, p, points, fps=10)
+    assert view == "2d"
+    with Image.open(path) as im:
+        assert im.size != (480, 360) and im.n_frames >= 5
+    with pytest.raises(render3d.RenderUnavailableError):
+        render3d.arm_animation(tmp_path / "c.gif", arm, t, q, p, points, view="3d")

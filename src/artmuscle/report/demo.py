@@ -57,14 +57,19 @@ def _release_geometry(arm: Any, xs: Any, n: int) -> tuple[np.ndarray, np.ndarray
 
 def run_demo(out_dir: Path, robot: str = "thesis_arm_2dof", seed: int = 0,
              callback: ProgressCallback | None = None, max_iter: int = 200,
-             animate: bool = True) -> dict:
+             animate: bool = True, view: str = "auto") -> dict:
     """Solve the throw (Case II) and write trajectory.csv, task.png and arm.gif to ``out_dir``.
 
-    Returns the summary document (the CLI also writes it as summary.json).
+    ``arm.gif`` is MuJoCo's 3-D view of the throw when the ``render`` extra and an offscreen
+    OpenGL are there, else the 2-D stick figure with the ball's flight (``view``: ``auto``,
+    ``3d`` or ``2d``, see :func:`~artmuscle.report.render3d.arm_animation`); the summary's
+    ``animation_view`` says which. Returns the summary document (the CLI also writes it as
+    summary.json).
     """
     from artmuscle.io.trajectory import write_trajectory_csv
-    from artmuscle.report.animation import animate_arm, ballistic_path
+    from artmuscle.report.animation import ballistic_path
     from artmuscle.report.figures import plot_task
+    from artmuscle.report.render3d import arm_animation
 
     arm = load_robot(robot)
     task = tasks.throw(arm, "independent", seed=seed)
@@ -93,8 +98,11 @@ def run_demo(out_dir: Path, robot: str = "thesis_arm_2dof", seed: int = 0,
         points, p0, v0 = _release_geometry(task.arm, sol.xs, arm.n_joints)
         floor = -task.shoulder_height_m
         flight = ballistic_path(p0, v0, floor, g=-float(task.arm.chain.gravity_m_s2[2]))
-        files["animation_gif"] = animate_arm(
-            out_dir / "arm.gif", outcome.ts, points, ball_path=flight, floor_z=floor,
+        n = arm.n_joints
+        xs = np.asarray(sol.xs)
+        files["animation_gif"], doc["animation_view"] = arm_animation(
+            out_dir / "arm.gif", task.arm, np.asarray(outcome.ts), xs[:, :n],
+            xs[:, 2 * n:4 * n], points, view=view, ball_path=flight, floor_z=floor,
             title=f"throw: {doc['throw_distance_m']:.2f} m")
     files["summary_json"] = out_dir / "summary.json"
     doc["files"] = files

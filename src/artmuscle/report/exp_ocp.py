@@ -253,8 +253,9 @@ def throw(quick: bool) -> ExperimentOutput:
 
     from artmuscle import tasks
     from artmuscle.model import chain as chain_mod
-    from artmuscle.report.animation import animate_arm, ballistic_path
+    from artmuscle.report.animation import ballistic_path
     from artmuscle.report.demo import count_swings
+    from artmuscle.report.render3d import arm_animation
     from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
@@ -300,10 +301,13 @@ def throw(quick: bool) -> ExperimentOutput:
     flight = ballistic_path(np.asarray(task.arm.ee_position(q_end)),
                             np.asarray(task.arm.ee_velocity(q_end, dq_end)), floor,
                             g=-float(task.arm.chain.gravity_m_s2[2]))
+    xs_lim = np.asarray(lim.solution.xs)
     gif = plots.from_file_writer("throw_animation", f"Animated throw with limits: "
-                                 f"{d_lim:.2f} m.", animate_arm, lim.ts, pts, suffix=".gif",
-                                 ball_path=flight, floor_z=floor, fps=10 if quick else 15,
-                                 title=f"throw: {d_lim:.2f} m")
+                                 f"{d_lim:.2f} m (MuJoCo's 3-D view where it renders, else "
+                                 f"the 2-D figure with the ball's flight).", arm_animation,
+                                 task.arm, np.asarray(lim.ts), xs_lim[:, :2], xs_lim[:, 4:8],
+                                 pts, suffix=".gif", ball_path=flight, floor_z=floor,
+                                 fps=10 if quick else 15, title=f"throw: {d_lim:.2f} m")
     figs = [plots.compare_figure("throw_limits", [_run(free, "no limits"),
                                                   _run(lim, "with limits")], arm.joint_names,
                                  "Throw without (solid) and with (dashed) the joint-limit "

@@ -197,3 +197,42 @@ def render_trajectory(arm: Arm, t_s: np.ndarray, q_rad: np.ndarray, p_pa: np.nda
     return {"out": str(path), "frames": len(images), "fps": fps, "width": width,
             "height": height, "duration_s": float(t_s[-1] - t_s[0]),
             "gl": os.environ.get("MUJOCO_GL", "")}
+
+
+#: Views of :func:`arm_animation`.
+VIEWS = ("auto", "3d", "2d")
+
+
+def arm_animation(path: Path | str, arm: Arm, t_s: np.ndarray, q_rad: np.ndarray,
+                  p_pa: np.ndarray, points: np.ndarray, *, view: str = "auto", fps: int = 20,
+                  ball_path: np.ndarray | None = None, floor_z: float | None = None,
+                  title: str = "") -> tuple[Path, str]:
+    """The GIF of a trajectory: MuJoCo's 3-D view when it renders here, else the 2-D figure.
+
+    Args:
+        path: the ``.gif`` written.
+        arm: the arm; ``t_s (K,)`` s, ``q_rad (K, n)``, ``p_pa (K, 2n)`` (muscle colours).
+        points: ``(K, n+1, 3)`` joint origins and hand, m (the 2-D stick figure's input).
+        view: ``auto`` (3-D when the ``render`` extra and an offscreen OpenGL are there,
+            else 2-D), ``3d`` (RenderUnavailableError without them) or ``2d``.
+        fps, ball_path, floor_z, title: of the 2-D figure
+            (:func:`~artmuscle.report.animation.animate_arm`; the 3-D view has its own floor
+            and no ball flight); ``fps`` is the 3-D view's too.
+
+    Returns:
+        ``(path, "3d" | "2d")``: the file and the view it holds.
+    """
+    from artmuscle.report.animation import animate_arm
+
+    if view not in VIEWS:
+        raise InputError(f"view {view!r}: allowed {', '.join(VIEWS)}")
+    path = Path(path)
+    if view != "2d":
+        try:
+            render_trajectory(arm, t_s, q_rad, p_pa, path, fps=float(fps))
+            return path, "3d"
+        except RenderUnavailableError:
+            if view == "3d":
+                raise
+    animate_arm(path, t_s, points, ball_path=ball_path, floor_z=floor_z, fps=fps, title=title)
+    return path, "2d"
