@@ -119,3 +119,24 @@ def test_run_log_mcap_reads_back_through_predict_as_its_csv(tmp_path):
     assert out["same_run.mcap"]["rms_error_rad"][str(converted)] == pytest.approx(
         out["run.csv"]["rms_error_rad"][str(tmp_path / "run.csv")], rel=1e-9)
     assert np.isfinite(out["run.mcap"]["fit_percent"][str(mcap)])
+
+
+def test_simulate_log_mcap_is_its_trajectory_csv(tmp_path):
+    """``simulate --log x.mcap`` (the simulated pressures as the measured topic) reads back as
+    the trajectory.csv that ``--out`` writes of the same simulation."""
+    r = runner.invoke(app, ["simulate", "--pressures-bar", "2,2,2,2", "--step-at-s", "0.1",
+                            "--step-to-bar", "3,1,3,1", "--duration-s", "0.3", "--dt-s",
+                            "0.002", "--out", str(tmp_path), "--log",
+                            str(tmp_path / "sim.mcap"), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["log"] == str(tmp_path / "sim.mcap")
+    ref = read_log(str(tmp_path / "trajectory.csv"), 2)
+    log = read_log(str(tmp_path / "sim.mcap"), 2)
+    assert log.n_samples == ref.n_samples == 151
+    for field in ("q_rad", "dq_rad_s", "pdes_pa", "p_pa"):  # the CSV has 9 digits, MCAP 17
+        np.testing.assert_allclose(getattr(log, field), getattr(ref, field), rtol=1e-8,
+                                   atol=1e-12, err_msg=field)
+    assert np.ptp(log.p_pa[:, 0]) > 0.5e5  # the simulated pressures, not the commands
+    r = runner.invoke(app, ["simulate", "--pressures-bar", "2,2,2,2", "--duration-s", "0.1",
+                            "--log", str(tmp_path / "no" / "x.mcap"), "--json"])
+    assert r.exit_code == 2 and "--log" in r.output

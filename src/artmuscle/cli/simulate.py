@@ -39,10 +39,13 @@ def simulate(
     duration_s: float = typer.Option(3.0, "--duration-s", help="Simulated time, s."),
     dt_s: float = typer.Option(1e-3, "--dt-s", help="RK4 step, s."),
     robot: str = RobotOption, out: Path = OutOption, json_out: bool = JsonOption,
+    log: Path = typer.Option(None, "--log", help="Also write the trajectory as a log here: "
+                                                 "CSV, or ROS 2 JointState topics (.mcap)."),
 ) -> None:
     """Open-loop step response from the static equilibrium of the initial pressures.
 
-    With --out DIR, writes trajectory.csv and response.png there.
+    With --out DIR, writes trajectory.csv and response.png there; --log FILE writes the
+    trajectory as a log (CSV, or MCAP for FILE.mcap; JSON key ``log``).
     """
 
     def job() -> None:
@@ -92,6 +95,10 @@ def simulate(
             doc["response_png"] = plot_step_response(out_dir / "response.png", tr.ts, tr.xs,
                                                      tr.us, arm.joint_names,
                                                      np.asarray(res.q_equilibrium_rad))
+        if log is not None:
+            from artmuscle.io.mcap_log import write_trajectory_log
+
+            doc["log"] = write_trajectory_log(log, tr.ts, tr.xs, tr.us, arm.joint_names)
         if json_out:
             emit_json(doc)
         else:

@@ -126,6 +126,8 @@ def task(
                                          help=f"{_takers('--no-state-limits')} only: drop the "
                                               "joint-limit barrier (thesis Fig 5.14)."),
     out: Path = typer.Option(None, "--out", help="Output directory (default out/<task>)."),
+    log: Path = typer.Option(None, "--log", help="Also write the trajectory as a log here: "
+                                                 "CSV, or ROS 2 JointState topics (.mcap)."),
     json_out: bool = JsonOption,
 ) -> None:
     """Solve a thesis task by box-constrained iLQR; write summary.json, trajectory.csv, plots."""
@@ -152,6 +154,12 @@ def task(
         doc = outcome.summary()
         doc["files"] = _write_outputs(outcome, out_dir, compare)
         doc["files"]["summary_json"] = out_dir / "summary.json"
+        if log is not None:
+            from artmuscle.io.mcap_log import write_trajectory_log
+
+            doc["files"]["log"] = write_trajectory_log(log, outcome.ts, outcome.solution.xs,
+                                                       outcome.pressures_des_pa,
+                                                       t.arm.joint_names)
         (out_dir / "summary.json").write_text(json.dumps(to_jsonable(doc), indent=2))
         if not doc["converged"]:
             err_console.print(f"[yellow]not converged:[/] {doc['message']} (results written "

@@ -214,3 +214,23 @@ def csv_to_mcap(csv_path: str | Path, mcap_path: str | Path, joint_names: Sequen
     if remove:
         csv_path.unlink()
     return mcap_path
+
+
+def write_trajectory_log(path: str | Path, ts: np.ndarray, xs: np.ndarray,
+                         pdes_pa: np.ndarray, joint_names: Sequence[str]) -> Path:
+    """A trajectory (``ts (N+1,)`` s, ``xs (N+1, 6n)``, ``pdes_pa (N, 2n)``) as a log: MCAP
+    for a ``.mcap`` path (the simulated pressures as the measured topic), else the trajectory
+    CSV of :func:`~artmuscle.io.trajectory.write_trajectory_csv`. Returns the path.
+
+    Raises:
+        InputError: a ``.mcap`` path without the MCAP packages, or a missing directory.
+    """
+    from artmuscle.io.trajectory import trajectory_columns, trajectory_table, write_trajectory_csv
+
+    path = Path(path)
+    if not path.parent.exists():
+        raise InputError(f"--log {path}: directory {path.parent} does not exist")
+    if not is_mcap(path):
+        return write_trajectory_csv(path, ts, xs, pdes_pa)
+    table = trajectory_table(ts, xs, pdes_pa)
+    return write_mcap_log(path, trajectory_columns(len(joint_names)), table, joint_names)
