@@ -139,7 +139,7 @@ def test_arm_animation_is_3d_where_mujoco_renders_else_the_2d_figure(tmp_path, m
     p = np.full((21, 4), 2e5)
     points = np.stack([np.asarray(ch.forward_kinematics(arm.chain, qq)) for qq in q])
     _gl_or_skip()
-    path, view = render3d.arm_animation(tmp_path / "a.gif", arm, t, q, p, points, fps=10)
+    path, view = render3d.arm_animation(tmp_path / "a.gif", arm, t, q, p, points, fps_3d=10)
     assert view == "3d"
     with Image.open(path) as im:
         assert im.n_frames == 5 and im.size == (480, 360)  # the 3-D view's frame

@@ -205,8 +205,8 @@ VIEWS = ("auto", "3d", "2d")
 
 def arm_animation(path: Path | str, arm: Arm, t_s: np.ndarray, q_rad: np.ndarray,
                   p_pa: np.ndarray, points: np.ndarray, *, view: str = "auto", fps: int = 20,
-                  ball_path: np.ndarray | None = None, floor_z: float | None = None,
-                  title: str = "") -> tuple[Path, str]:
+                  fps_3d: float = 10.0, ball_path: np.ndarray | None = None,
+                  floor_z: float | None = None, title: str = "") -> tuple[Path, str]:
     """The GIF of a trajectory: MuJoCo's 3-D view when it renders here, else the 2-D figure.
 
     Args:
@@ -217,7 +217,9 @@ def arm_animation(path: Path | str, arm: Arm, t_s: np.ndarray, q_rad: np.ndarray
             else 2-D), ``3d`` (RenderUnavailableError without them) or ``2d``.
         fps, ball_path, floor_z, title: of the 2-D figure
             (:func:`~artmuscle.report.animation.animate_arm`; the 3-D view has its own floor
-            and no ball flight); ``fps`` is the 3-D view's too.
+            and no ball flight).
+        fps_3d: frames per second of the 3-D view (each frame costs ~0.2 s on software
+            EGL: 10 fps renders a 4 s throw in ~9 s).
 
     Returns:
         ``(path, "3d" | "2d")``: the file and the view it holds.
@@ -229,7 +231,7 @@ def arm_animation(path: Path | str, arm: Arm, t_s: np.ndarray, q_rad: np.ndarray
     path = Path(path)
     if view != "2d":
         try:
-            render_trajectory(arm, t_s, q_rad, p_pa, path, fps=float(fps))
+            render_trajectory(arm, t_s, q_rad, p_pa, path, fps=float(fps_3d))
             return path, "3d"
         except RenderUnavailableError:
             if view == "3d":
