@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 
 import typer
@@ -44,6 +45,9 @@ def run(
                                               "(default 0.8 periods)."),
     log: Path = typer.Option(None, "--log", help="Write the per-tick log here: CSV, or ROS 2 "
                                                  "JointState topics for a .mcap file."),
+    live: bool = typer.Option(False, "--live", help="Stream the log's topics to Foxglove "
+                                                    "while the run goes on (WebSocket, "
+                                                    "ws://127.0.0.1:8765)."),
     limit_action: str = typer.Option("zero-all", "--limit-action",
                                      help="Joint-limit guard: zero-all or vent-agonist."),
     slew_bar_s: float = typer.Option(100.0, "--slew-bar-s",
@@ -78,6 +82,7 @@ def run(
         from artmuscle.hardware.driver import ModuleDriver, parse_address
         from artmuscle.hardware.loop import LoopConfig, run_loop
         from artmuscle.hardware.plans import build_task_plan, is_task_spec, task_metric
+        from artmuscle.io.live import LiveView
         from artmuscle.io.mcap_log import csv_log_path, csv_to_mcap
 
         address = parse_address(device, "--device")
@@ -95,7 +100,8 @@ def run(
         cfg = LoopConfig(period_ms=period_ms, duration_s=run_s, tick_budget_ms=tick_budget_ms,
                          slew_rate_bar_s=slew_bar_s, limit_action=limit_action,  # type: ignore[arg-type]
                          realtime=realtime, cpu=cpu, init_timeout_s=init_timeout_s,
-                         spin_us=spin_us, ride_through=tuple(ride_through or ()))
+                         spin_us=spin_us, ride_through=tuple(ride_through or ()),
+                         log_flush_s=0.1 if live else 1.0)
         if log is not None and not log.parent.exists():
             raise InputError(f"--log {log}: directory {log.parent} does not exist")
         log_path = csv_log_path(log)  # an MCAP log is streamed as CSV, converted at the end
@@ -105,7 +111,9 @@ def run(
                           f"({period_ms} ms period, {run_s:g} s)", highlight=False)
         with ModuleDriver(address, adc_channels=arm.n_joints, counters=arm.n_joints,
                           error_words=1, period_ms=period_ms, byte_order=byte_order,  # type: ignore[arg-type]
-                          n_muscles=arm.n_muscles) as drv:
+                          n_muscles=arm.n_muscles) as drv, \
+                (LiveView(log_path, arm.joint_names) if live else nullcontext()) as view:
+            log_path = view.path if view is not None else log_path
             if plan is None:
                 report, _ = run_loop(drv, arm, lc.controller, cfg, log_path=log_path,
                                      reference=lc.reference, keep_log=False)
@@ -114,7 +122,9 @@ def run(
                                          fallback=plan.fallback)
         doc = {"robot": arm.name, "device": device, "controller": name,
                **report.to_dict()}
-        if log_path != log:
+        if log is None:
+            doc["log"] = None  # --live alone streams a temporary log
+        elif log_path != log:
             doc["log"] = str(csv_to_mcap(log_path, log, arm.joint_names, remove=True))
         if plan is not None:
             doc["task"] = plan.task.name
