@@ -84,6 +84,7 @@ def test_layout_mapping_and_bad_mcap_input(tmp_path):
         write_mcap_log(tmp_path / "bad.mcap", log_columns(2)[:-1], [], ("a", "b"))
 
 
+@pytest.mark.slow(minutes=1)
 @pytest.mark.socket
 def test_run_log_mcap_reads_back_through_predict_as_its_csv(tmp_path):
     from artmuscle.hardware.module_sim import SimulatedModule
@@ -121,6 +122,7 @@ def test_run_log_mcap_reads_back_through_predict_as_its_csv(tmp_path):
     assert np.isfinite(out["run.mcap"]["fit_percent"][str(mcap)])
 
 
+@pytest.mark.slow(minutes=1)
 def test_simulate_log_mcap_is_its_trajectory_csv(tmp_path):
     """``simulate --log x.mcap`` (the simulated pressures as the measured topic) reads back as
     the trajectory.csv that ``--out`` writes of the same simulation."""
