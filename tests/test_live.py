@@ -65,4 +65,4 @@ def test_run_live_streams_while_it_runs(tmp_path, monkeypatch):
         module.stop()
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
-    assert doc["log"] is None and doc["ticks"] > 30
+    assert doc["log"] is None and doc["log_complete"] is None and doc["ticks"] > 30

@@ -123,7 +123,7 @@ def run(
         doc = {"robot": arm.name, "device": device, "controller": name,
                **report.to_dict()}
         if log is None:
-            doc["log"] = None  # --live alone streams a temporary log
+            doc["log"] = doc["log_complete"] = None  # --live alone streams a temporary log
         elif log_path != log:
             doc["log"] = str(csv_to_mcap(log_path, log, arm.joint_names, remove=True))
         if plan is not None:
