@@ -149,3 +149,23 @@ def test_per_joint_pressure_table_over_the_robots(tmp_path):
     cfg = robot_config(p)
     lo, hi = cfg.muscle_pressure_bounds_bar()
     assert lo == [0.5, 0.5, 0.0, 0.0] and hi == [4.0, 3.5, 5.0, 5.0]
+
+
+def test_floor_height_is_a_throw_option():
+    """``artmuscle task throw --floor-m H``: the release floor H m below the shoulder (the
+    author's code: 1.5 m; our default 1.0 m [choice]); other tasks refuse the flag."""
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+    from artmuscle.cli.task import _build_task
+
+    t = _build_task("throw", "author_code_2dof", "co-contraction", "4,4", None, 0.2, 0.02, 0,
+                    floor_m=1.5)
+    assert t.shoulder_height_m == 1.5
+    assert _build_task("throw", "thesis_arm_2dof", "independent", None, None, 0.2, 0.02,
+                       0).shoulder_height_m == 1.0
+    runner = CliRunner()
+    for args, needle in ((["task", "reach", "--floor-m", "1.5"], "--floor-m applies"),
+                         (["task", "throw", "--floor-m", "0"], "--floor-m")):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2 and needle in r.output, r.output

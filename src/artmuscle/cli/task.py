@@ -82,7 +82,7 @@ def _write_outputs(outcome: Any, out_dir: Path, compare: dict | None = None) -> 
 
 def _build_task(name: str, robot: str, case: str, pressure_sum_bar: str | None,
                 load_kg: float | None, horizon_s: float | None, dt_s: float | None,
-                seed: int, state_limits: bool = True) -> Any:
+                seed: int, state_limits: bool = True, floor_m: float | None = None) -> Any:
     from artmuscle.config import load_robot
 
     defn = registry.definition(name)
@@ -103,6 +103,11 @@ def _build_task(name: str, robot: str, case: str, pressure_sum_bar: str | None,
     elif not state_limits:
         err_console.print(f"warning: --no-state-limits is ignored by {name} (it applies to "
                           f"{_takers('--no-state-limits')})")
+    if floor_m is not None:
+        if "--floor-m" not in defn.cli_flags:
+            raise InputError(f"--floor-m applies to the {_takers('--floor-m')} task only")
+        kwargs["shoulder_height_m"] = check_range("--floor-m", floor_m, 0.0, 10.0,
+                                                  low_open=True, unit="m")
     return defn.build(arm, **kwargs)
 
 
@@ -125,6 +130,9 @@ def task(
     no_state_limits: bool = typer.Option(False, "--no-state-limits",
                                          help=f"{_takers('--no-state-limits')} only: drop the "
                                               "joint-limit barrier (thesis Fig 5.14)."),
+    floor_m: float = typer.Option(None, "--floor-m",
+                                  help=f"{_takers('--floor-m')} only: release floor, m below "
+                                       "the shoulder (default 1.0; the author's code: 1.5)."),
     out: Path = typer.Option(None, "--out", help="Output directory (default out/<task>)."),
     json_out: bool = JsonOption,
 ) -> None:
@@ -139,7 +147,7 @@ def task(
             raise InputError(f"--compare-pi applies to the {_takers('--compare-pi')} task "
                              "only")
         t = _build_task(name, robot, case, pressure_sum_bar, load_kg, horizon_s, dt_s, seed,
-                        state_limits=not no_state_limits)
+                        state_limits=not no_state_limits, floor_m=floor_m)
         out_dir = prepare_out(out or Path("out") / name)
         with IterationProgress(max_iter, f"{name} ({case})") as bar:
             outcome = solve_task(t, seed=seed, max_iter=max_iter, callback=bar)
