@@ -83,13 +83,15 @@ def number_claim(claim: str, thesis_value: float, ours_value: float, unit: str,
 
 def bound_claim(claim: str, thesis_text: str, ours_value: float, unit: str, *,
                 lower: float | None = None, upper: float | None = None,
-                why_not: str = "", digits: int = 3) -> Claim:
+                why_not: str = "", digits: int = 3, text: str = "") -> Claim:
     """A claim that our number lies in ``[lower, upper]`` (a qualitative thesis statement
-    turned into a checkable band, stated in ``thesis_text``)."""
+    turned into a checkable band, stated in ``thesis_text``); ``text``, when given, is shown
+    after the judged number (the other robot's number, re-runs)."""
     ok = math.isfinite(ours_value) and (lower is None or ours_value >= lower) and (
         upper is None or ours_value <= upper)
-    return Claim(claim=claim, thesis=thesis_text, ours=f"{_fmt(ours_value, digits)} {unit}",
-                 agrees=ok, why_not="" if ok else why_not)
+    ours = f"{_fmt(ours_value, digits)} {unit}" + (f" ({text})" if text else "")
+    return Claim(claim=claim, thesis=thesis_text, ours=ours, agrees=ok,
+                 why_not="" if ok else why_not)
 
 
 def statement_claim(claim: str, thesis_text: str, ours_text: str, agrees: bool, *,
@@ -97,3 +99,31 @@ def statement_claim(claim: str, thesis_text: str, ours_text: str, agrees: bool, 
     """A qualitative claim whose verdict the experiment computed (e.g. ``a > b``)."""
     return Claim(claim=claim, thesis=thesis_text, ours=ours_text, agrees=bool(agrees),
                  why_not="" if agrees else why_not)
+
+
+#: The two 2-DoF robots every arm row is measured on: the thesis's tables (eq. 3.5) and the
+#: thesis author's own model code (MODEL.md 9), which made the thesis's simulated figures.
+MODELS = ("thesis_arm_2dof", "author_code_2dof")
+
+
+def models_claim(claim: str, thesis_value: float, ours: dict[str, float], unit: str,
+                 source: str, *, judge: str = "author_code_2dof", rel_tol: float = 0.15,
+                 why_not: str = "", extra: str = "", digits: int = 3) -> Claim:
+    """A number measured on both 2-DoF robots, judged on one of them.
+
+    The verdict is the :func:`number_claim` band on ``ours[judge]`` (by default the author's
+    model, the one behind the thesis's simulated figures); the other robot's number is shown
+    beside it, and ``extra`` (re-run numbers that explain a gap) follows in the result text.
+
+    Args:
+        ours: ``{robot name: value in unit}`` (both of :data:`MODELS`, or a subset).
+        judge: the robot whose number is judged.
+    """
+    base = number_claim(claim, thesis_value, ours[judge], unit, source, rel_tol=rel_tol,
+                        why_not=why_not or "-", digits=digits)
+    text = "; ".join(f"{name}: {_fmt(v, digits)} {unit}" for name, v in ours.items())
+    text += f" (judged on {judge}, band ±{rel_tol:.0%})"
+    if extra:
+        text += f"; {extra}"
+    return Claim(claim=claim, thesis=base.thesis, ours=text, agrees=base.agrees,
+                 why_not="" if base.agrees else why_not)

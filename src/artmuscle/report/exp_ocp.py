@@ -7,12 +7,13 @@ Quick mode keeps the thesis's horizons where they matter (1 s for the speed task
 coarsens the step and the iteration budget; the same ``max_iter`` everywhere in a mode keeps
 one compiled solver per problem structure.
 
-Why our speeds differ from the thesis (cited in the claims): the thesis's simulations ran on
-its author's model code (MODEL.md 9), whose muscle volume ``pi r0^2 l (1 - cos^2(a0) eps^2) /
-sin^2(a0)`` is about 3.5 times eq. 3.5's at the rest contraction (shoulder, eps0 = 0.1: about
-790 against 230 cm^3). With ``wn = 2 pi fv / V`` (MODEL.md 2, [choice] fv = 380 cm^3/s) its
-valves are that much slower, which caps the speeds it could reach. The full run checks this
-by re-solving the Case II hand-speed task with ``fv`` divided by 3.5.
+Every arm row is measured on both 2-DoF robots (``claims.MODELS``): ``thesis_arm_2dof`` (the
+thesis's tables, eq. 3.5) and ``author_code_2dof`` (the thesis author's own model code, MODEL.md
+9, which made the thesis's simulated figures); rows are judged on the latter, and a row off by
+more than its band carries the re-run that explains it (a number of this report, never only a
+sentence). The speed tasks use the full run's step (dt = 0.01 s) in quick mode too: at 0.02 s
+the Case I optimum found on thesis_arm_2dof was 4.2 m/s against 5.4 m/s at 0.01 s, a quick-mode
+artefact that made the Case I row agree.
 """
 
 from __future__ import annotations
@@ -23,14 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from artmuscle.report import plots
-from artmuscle.report.claims import bound_claim, number_claim, statement_claim
+from artmuscle.report.claims import (
+    MODELS,
+    bound_claim,
+    models_claim,
+    statement_claim,
+)
 from artmuscle.report.experiments import ExperimentOutput
 
-VALVE_WHY = ("the thesis simulated with its author's code (MODEL.md 9), whose volume formula "
-             "(1 - cos^2(a0) eps^2) makes the muscles ~3.5x larger than eq. 3.5 at eps0 = 0.1 "
-             "and, through wn = 2 pi fv / V ([choice] fv = 380 cm^3/s, MODEL.md 2), the "
-             "valves ~3.5x slower; our eq.-3.5 muscles fill faster, so the arm moves faster")
-#: Valve slow-down that mimics the author's code's muscle volumes (see the module docstring).
+#: Valve slow-down that mimics the author's law's larger muscle volumes on thesis_arm_2dof
+#: (about 3.5x those of eq. 3.5 at eps0 = 0.1); the re-solve with fv / 3.5 tests it.
 AUTHOR_VOLUME_RATIO = 3.5
 
 
@@ -39,6 +42,7 @@ class Budget:
     """Horizon step and iteration budget of a mode."""
 
     dt_s: float
+    speed_dt_s: float
     max_iter: int
     reach_max_iter: int
     reach_horizon_s: float
@@ -48,16 +52,16 @@ class Budget:
 def budget(quick: bool) -> Budget:
     """The quick (CI) or full budget."""
     if quick:
-        return Budget(dt_s=0.02, max_iter=30, reach_max_iter=60, reach_horizon_s=2.0,
-                      throw_horizon_s=3.0)
-    return Budget(dt_s=0.01, max_iter=200, reach_max_iter=200, reach_horizon_s=3.0,
-                  throw_horizon_s=4.0)
+        return Budget(dt_s=0.02, speed_dt_s=0.01, max_iter=30, reach_max_iter=60,
+                      reach_horizon_s=2.0, throw_horizon_s=3.0)
+    return Budget(dt_s=0.01, speed_dt_s=0.01, max_iter=200, reach_max_iter=200,
+                  reach_horizon_s=3.0, throw_horizon_s=4.0)
 
 
-def _arm():
+def _arm(name: str = "thesis_arm_2dof"):
     from artmuscle.config import load_robot
 
-    return load_robot("thesis_arm_2dof")
+    return load_robot(name)
 
 
 def _task_figure(name: str, caption: str, outcome, compare: dict | None = None):
@@ -89,6 +93,16 @@ def _solver_data(outcome) -> dict:
 # ------------------------------------------------------------------ reach (5.6-5.7)
 
 
+def stiffness_ceiling(q_rad) -> dict[str, np.ndarray]:
+    """Per robot, the joint stiffness ``-dT/dq`` (N m/rad, ``(2,)``) at ``q_rad`` with every
+    muscle at its upper pressure bound: the most co-contraction can give there."""
+    out = {}
+    for m in MODELS:
+        arm = _arm(m)
+        out[m] = np.asarray(arm.stiffness(np.asarray(q_rad), arm.pressure_bounds_pa[1]))
+    return out
+
+
 def reach(quick: bool) -> ExperimentOutput:
     """Reach (28.8, 57.6) deg in Case II with end loads 0.1 and 1 kg; the feed-forward PI on
     the same target (Fig. 5.7)."""
@@ -113,6 +127,11 @@ def reach(quick: bool) -> ExperimentOutput:
            for load, o in outs.items()}
     st_light = np.asarray(light.stiffness.full).mean(axis=0)
     st_heavy = np.asarray(heavy.stiffness.full).mean(axis=0)
+    peak = stiffness_ceiling(q_ref)
+    author = solve_task(tasks.reach(_arm("author_code_2dof"), "independent", load_kg=0.1,
+                                    horizon_s=b.reach_horizon_s, dt_s=b.dt_s),
+                        max_iter=b.reach_max_iter)
+    st_author = np.asarray(author.stiffness.full).mean(axis=0)
     pi_over = float(np.max(cmp["pi_overshoot_deg"]))
     il_over = float(np.max(cmp["ilqr_overshoot_deg"]))
     claims = [
@@ -133,6 +152,18 @@ def reach(quick: bool) -> ExperimentOutput:
                         why_not="the effort term (on u - u_hold) does not price co-"
                                 "contraction the way the thesis's |u|^2 does (a [choice] of "
                                 "tasks.reach)"),
+        bound_claim("shoulder stiffness along the reach (mean -dT/dq, 0.1 kg), judged on "
+                    "author_code_2dof",
+                    "joint 1 stiffness 10-40 N m/rad (Figs 5.6, 5.7 axes; Fig. 5.12: up to 30)",
+                    st_author[0], "N m/rad", lower=10.0, upper=40.0,
+                    why_not="the author's reach found a compliant optimum (the effort term "
+                            "prices co-contraction, a [choice] of tasks.reach)",
+                    text=f"thesis_arm_2dof {st_light[0]:.1f} (1 kg: {st_heavy[0]:.1f}); "
+                         f"author_code_2dof {st_author[0]:.1f}; the most any pressures give at "
+                         "the target (every muscle at its upper bound): "
+                         + "; ".join(f"{m} {v[0]:.1f}" for m, v in peak.items())
+                         + " N m/rad: Table B.1 muscles on Table B.2's 9 mm shoulder pulley "
+                           "cannot reach 10 N m/rad; the author's 14.4 mm pulley R1(q) can"),
         statement_claim("feed-forward PI (1 bar/rad, 2 bar/(rad s)) overshoots more than iLQR",
                         "FF-PI makes joint 1 stiff and joint 2 flexible: overshoot and "
                         "oscillations (Fig. 5.7)",
@@ -150,100 +181,197 @@ def reach(quick: bool) -> ExperimentOutput:
     data = {"light": _solver_data(light), "heavy": _solver_data(heavy),
             "pi_overshoot_deg": cmp["pi_overshoot_deg"],
             "ilqr_overshoot_deg": cmp["ilqr_overshoot_deg"],
-            "mean_stiffness_0p1kg": st_light.tolist(), "mean_stiffness_1kg": st_heavy.tolist()}
+            "mean_stiffness_0p1kg": st_light.tolist(), "mean_stiffness_1kg": st_heavy.tolist(),
+            "stiffness_ceiling_nm_rad": {m: v.tolist() for m, v in peak.items()},
+            "author_mean_stiffness_0p1kg": st_author.tolist(),
+            "author_final_q_deg": np.rad2deg(np.asarray(author.solution.xs[-1, :2])).tolist()}
     return ExperimentOutput(claims, figs, data)
 
 
 # ------------------------------------------------------------------ max elbow speed (5.8)
 
 
+def _with_rest_contractions(arm, eps0: float):
+    """``arm`` with both rest contractions of every joint set to ``eps0`` (the thesis's 0.1)."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    full = jnp.full(arm.n_joints, eps0)
+    return eqx.tree_at(lambda a: (a.joints.eps0_agonist, a.joints.eps0_antagonist), arm,
+                       (full, full))
+
+
 def max_elbow_speed(quick: bool) -> ExperimentOutput:
-    """Task 2: maximise the elbow speed at T = 1 s (Case II)."""
+    """Task 2: maximise the elbow speed at T = 1 s (Case II), on both 2-DoF robots; the
+    author's model re-solved with the thesis's rest contractions (0.1 for both muscles)."""
     from artmuscle import tasks
+    from artmuscle.model import joint as joint_mod
     from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
-    arm = _arm()
-    out = solve_task(tasks.max_joint_speed(arm, "independent", horizon_s=1.0, dt_s=b.dt_s),
-                     max_iter=b.max_iter)
-    dq = float(out.solution.xs[-1, arm.n_joints + 1])
+
+    def solve(arm):
+        return solve_task(tasks.max_joint_speed(arm, "independent", horizon_s=1.0,
+                                                dt_s=b.speed_dt_s), max_iter=b.max_iter)
+
+    outs = {m: solve(_arm(m)) for m in MODELS}
+    dq = {m: float(o.solution.xs[-1, 3]) for m, o in outs.items()}
+    author = _arm("author_code_2dof")
+    sym = solve(_with_rest_contractions(author, 0.1))
+    dq_sym = float(sym.solution.xs[-1, 3])
+    _, f2 = joint_mod.muscle_forces(np.array([0.0, -0.2]), 5e5, 5e5, author.joints)
+    why = (f"the author's model builds the antagonist at eps_max, so the elbow extensor pulls "
+           f"{float(f2[1]):.0f} N at 5 bar with the elbow 0.2 rad extended: no muscle drives an "
+           f"extension whip past the hanging pose and the optimum flexes. Re-solved with the "
+           f"thesis's rest contractions (0.1 for both muscles): {dq_sym:+.2f} rad/s")
     claims = [
-        number_claim("elbow speed at T = 1 s", -15.0, dq, "rad/s", "Fig. 5.8", rel_tol=0.2,
-                     why_not=VALVE_WHY),
+        models_claim("elbow speed at T = 1 s, Case II", -15.0, dq, "rad/s", "Fig. 5.8",
+                     why_not=why, extra=f"author_code_2dof with eps0 = 0.1 / 0.1: "
+                                        f"{dq_sym:+.2f} rad/s"),
         statement_claim("the optimum is an extension whip (negative elbow speed at T)",
-                        "about -15 rad/s, i.e. extension (Fig. 5.8)", f"{dq:.2f} rad/s",
-                        dq < 0, why_not="the solver found the mirror (flexion) optimum"),
+                        "about -15 rad/s, i.e. extension (Fig. 5.8)",
+                        "; ".join(f"{m}: {v:+.2f} rad/s" for m, v in dq.items()),
+                        dq["author_code_2dof"] < 0, why_not=why),
     ]
-    figs = [_task_figure("max_elbow_speed", "Maximum elbow speed at T = 1 s, Case II "
-                         "(Fig. 5.8).", out)]
-    return ExperimentOutput(claims, figs, {"elbow_speed_rad_s": dq, **_solver_data(out)})
+    figs = [_task_figure("max_elbow_speed", "Maximum elbow speed at T = 1 s, Case II, "
+                         "thesis_arm_2dof (Fig. 5.8).", outs["thesis_arm_2dof"])]
+    data = {"elbow_speed_rad_s": dq, "author_eps0_0p1_elbow_speed_rad_s": dq_sym,
+            **{m: _solver_data(o) for m, o in outs.items()}}
+    return ExperimentOutput(claims, figs, data)
 
 
 # ------------------------------------------------------------------ max hand speed (5.10-5.12)
 
 
-def max_hand_speed(quick: bool) -> ExperimentOutput:
-    """Task 3: maximise the hand speed at T = 1 s, Case I (sums 3 and 4 bar) vs Case II."""
+def _hand_speeds(arm, b: Budget) -> tuple:
+    """Case I (sums 3 / 4 bar) and Case II max-hand-speed outcomes on ``arm``."""
     from artmuscle import tasks
     from artmuscle.tasks.run import solve_task
 
-    b = budget(quick)
-    arm = _arm()
     c1 = solve_task(tasks.max_ee_speed(arm, "co-contraction", pressure_sum_bar=(3.0, 4.0),
-                                       dt_s=b.dt_s), max_iter=b.max_iter)
-    c2 = solve_task(tasks.max_ee_speed(arm, "independent", dt_s=b.dt_s), max_iter=b.max_iter)
-    v1, v2 = float(c1.ee_speed_m_s[-1]), float(c2.ee_speed_m_s[-1])
-    s1 = np.asarray(c1.stiffness.full).mean(axis=0)
-    s2 = np.asarray(c2.stiffness.full).mean(axis=0)
+                                       dt_s=b.speed_dt_s), max_iter=b.max_iter)
+    return c1, _case2(arm, b)
+
+
+def _case2(arm, b: Budget):
+    from artmuscle import tasks
+    from artmuscle.tasks.run import solve_task
+
+    return solve_task(tasks.max_ee_speed(arm, "independent", dt_s=b.speed_dt_s),
+                      max_iter=b.max_iter)
+
+
+def _reruns(b: Budget) -> dict[str, float]:
+    """Case II hand speeds of the re-runs that test the explanations of the gap (m/s)."""
+    import dataclasses
+
+    import equinox as eqx
+
+    thesis, author = _arm("thesis_arm_2dof"), _arm("author_code_2dof")
+    slow_valve = dataclasses.replace(
+        thesis.valve, flow_constant_cm3_s=thesis.valve.flow_constant_cm3_s / AUTHOR_VOLUME_RATIO)
+    slow = eqx.tree_at(lambda a: a.valve, thesis, slow_valve)
+    four = dataclasses.replace(author, muscle_pressure_max_pa=(4e5,) * author.n_muscles)
+    return {"thesis_fv_over_3p5": float(_case2(slow, b).ee_speed_m_s[-1]),
+            "author_4bar_all": float(_case2(four, b).ee_speed_m_s[-1])}
+
+
+def max_hand_speed(quick: bool) -> ExperimentOutput:
+    """Task 3: maximise the hand speed at T = 1 s, Case I (sums 3 and 4 bar) vs Case II, on
+    both robots; re-solves of Case II with valves 3.5x slower (thesis_arm_2dof) and with every
+    muscle bounded to 4 bar (author_code_2dof)."""
+    b = budget(quick)
+    runs = {m: _hand_speeds(_arm(m), b) for m in MODELS}
+    v1 = {m: float(r[0].ee_speed_m_s[-1]) for m, r in runs.items()}
+    v2 = {m: float(r[1].ee_speed_m_s[-1]) for m, r in runs.items()}
+    viol = {m: (r[0].state_limit_violation_rad(), r[1].state_limit_violation_rad())
+            for m, r in runs.items()}
+    re = _reruns(b)
+    a_viol = viol["author_code_2dof"]
+    why_fast = (f"thesis_arm_2dof's muscles and valves (eq. 3.5: wn 10.5 / 26 rad/s at q = 0, "
+                f"against 2.7-13 rad/s for the author's law) make it faster; on it valves 3.5x "
+                f"slower give {re['thesis_fv_over_3p5']:.2f} m/s in Case II")
+    why2 = (f"the Case II optimum on author_code_2dof swings {a_viol[1]:.2f} rad beyond the "
+            f"joint limits (Case I: {a_viol[0]:.2f} rad; the task has no limit barrier); with "
+            f"every muscle bounded to 4 bar it reaches {re['author_4bar_all']:.2f} m/s")
+    r = {m: v2[m] / v1[m] for m in MODELS}
+    s1 = {m: np.asarray(runs[m][0].stiffness.full).mean(axis=0) for m in MODELS}
+    s2 = {m: np.asarray(runs[m][1].stiffness.full).mean(axis=0) for m in MODELS}
+    compliant = {m: bool(np.all(s2[m] < s1[m])) for m in MODELS}
     claims = [
-        number_claim("hand speed at T, Case I (sums 3 and 4 bar)", 3.8, v1, "m/s",
-                     "Figs 5.10, 5.12", rel_tol=0.15, why_not=VALVE_WHY),
-        number_claim("hand speed at T, Case II (independent)", 4.1, v2, "m/s",
-                     "Figs 5.11, 5.12", rel_tol=0.15, why_not=VALVE_WHY),
+        models_claim("hand speed at T, Case I (sums 3 and 4 bar)", 3.8, v1, "m/s",
+                     "Figs 5.10, 5.12", why_not=why_fast),
+        models_claim("hand speed at T, Case II (independent)", 4.1, v2, "m/s",
+                     "Figs 5.11, 5.12", why_not=why2,
+                     extra=f"re-runs: author_code_2dof, all muscles <= 4 bar "
+                           f"{re['author_4bar_all']:.2f} m/s; thesis_arm_2dof with fv / "
+                           f"{AUTHOR_VOLUME_RATIO:g}: {re['thesis_fv_over_3p5']:.2f} m/s"),
+        models_claim("Case II / Case I hand speed", 4.1 / 3.8, r, "", "Fig. 5.12", why_not=why2),
         statement_claim("Case II faster than Case I", "3.8 -> 4.1 m/s (+8 %, Fig. 5.12)",
-                        f"{v1:.2f} -> {v2:.2f} m/s ({100 * (v2 / v1 - 1):+.0f} %)", v2 > v1,
+                        "; ".join(f"{m}: {v1[m]:.2f} -> {v2[m]:.2f} m/s" for m in MODELS),
+                        v2["author_code_2dof"] > v1["author_code_2dof"],
                         why_not="the Case II solve stopped in a worse local optimum"),
         statement_claim("Case II motion more compliant (mean -dT/dq, both joints)",
                         "Case II slightly more compliant than Case I (Fig. 5.12)",
-                        "Case I " + ", ".join(f"{v:.1f}" for v in s1) + "; Case II "
-                        + ", ".join(f"{v:.1f}" for v in s2) + " N m/rad",
-                        bool(np.all(s2 < s1)),
-                        why_not="with valves ~3.5x faster than the thesis's (see the speed rows) "
-                                "Case II gains speed by co-contracting (stiffening) to store "
-                                "and release energy rather than by staying compliant; the "
-                                "effort weight is a [choice] of tasks.max_ee_speed"),
+                        "; ".join(f"{m}: Case I " + ", ".join(f"{v:.1f}" for v in s1[m])
+                                  + ", Case II " + ", ".join(f"{v:.1f}" for v in s2[m])
+                                  for m in MODELS) + " N m/rad",
+                        compliant["author_code_2dof"],
+                        why_not="Case II gains speed by co-contracting (stiffening) to store "
+                                "and release energy rather than by staying compliant; its "
+                                f"optimum also leaves the joint limits ({a_viol[1]:.2f} rad)"),
     ]
+    th = runs["thesis_arm_2dof"]
     figs = [plots.compare_figure("max_hand_speed_stiffness",
-                                 [_run(c1, "Case I"), _run(c2, "Case II")], arm.joint_names,
-                                 "Maximum hand speed: Case I (solid) vs Case II (dashed): "
-                                 "angles, stiffness profiles (Fig. 5.12), hand speed."),
-            _task_figure("max_hand_speed_case1", "Case I, sums 3 and 4 bar (Fig. 5.10).", c1),
+                                 [_run(th[0], "Case I"), _run(th[1], "Case II")],
+                                 _arm().joint_names,
+                                 "Maximum hand speed on thesis_arm_2dof: Case I (solid) vs Case "
+                                 "II (dashed): angles, stiffness profiles (Fig. 5.12), hand "
+                                 "speed."),
+            _task_figure("max_hand_speed_case1", "Case I, sums 3 and 4 bar (Fig. 5.10).", th[0]),
             _task_figure("max_hand_speed_case2", "Case II, independent pressures (Fig. 5.11).",
-                         c2)]
-    data = {"case1": _solver_data(c1), "case2": _solver_data(c2)}
-    if not quick:  # test the explanation: valves as slow as the author's code's volumes
-        import dataclasses
-
-        import equinox as eqx
-
-        slow_valve = dataclasses.replace(
-            arm.valve, flow_constant_cm3_s=arm.valve.flow_constant_cm3_s / AUTHOR_VOLUME_RATIO)
-        slow = eqx.tree_at(lambda a: a.valve, arm, slow_valve)
-        c2s = solve_task(tasks.max_ee_speed(slow, "independent", dt_s=b.dt_s),
-                         max_iter=b.max_iter)
-        v2s = float(c2s.ee_speed_m_s[-1])
-        data["case2_slow_valves"] = _solver_data(c2s)
-        claims.append(number_claim(
-            f"check of the explanation: Case II with fv / {AUTHOR_VOLUME_RATIO:g} (valves as "
-            "slow as the author's code's muscle volumes make them)", 4.1, v2s, "m/s",
-            "Fig. 5.12", rel_tol=0.15,
-            why_not="slower valves alone do not close the gap: the author's code also differs "
-                    "in the elbow muscle (alpha0 23 deg, k 1.25), the shoulder pulley R1(q) "
-                    "and the joint friction (MODEL.md 9)"))
+                         th[1])]
+    data = {"case1_m_s": v1, "case2_m_s": v2, "ratio": r, "reruns_case2_m_s": re,
+            "violation_rad": viol,
+            **{f"{m}_case{k + 1}": _solver_data(runs[m][k]) for m in MODELS for k in (0, 1)}}
     return ExperimentOutput(claims, figs, data)
 
 
 # ------------------------------------------------------------------ throw (5.14-5.15)
+
+
+def _speed_for_range(range_m: float, height_m: float, g: float) -> float:
+    """Smallest launch speed (m/s) whose best-angle ballistic range from ``height_m`` above
+    the floor is ``range_m``: ``R = v/g sqrt(v^2 + 2 g h)`` solved for v by bisection."""
+    lo, hi = 0.0, 50.0
+    for _ in range(80):
+        v = 0.5 * (lo + hi)
+        lo, hi = (v, hi) if v / g * math.sqrt(v * v + 2 * g * height_m) < range_m else (lo, v)
+    return hi
+
+
+def _author_throw(b: Budget) -> dict:
+    """The limited Case I 4/4 bar throw on author_code_2dof over the author's 1.5 m floor:
+    distance, release speed, the same release over a 1 m floor and the speed 3 m needs."""
+    from artmuscle import tasks
+    from artmuscle.tasks.problems import ThrowDistance
+    from artmuscle.tasks.run import solve_task
+
+    arm = _arm("author_code_2dof")
+    out = solve_task(tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
+                                 horizon_s=b.throw_horizon_s, dt_s=b.dt_s,
+                                 shoulder_height_m=1.5), max_iter=b.max_iter)
+    x_end = out.solution.xs[-1]
+    q_end, dq_end = x_end[:2], x_end[2:4]
+    p = np.asarray(arm.ee_position(q_end))
+    g = -float(arm.chain.gravity_m_s2[2])
+    return {"distance_m": float(tasks.throw_distance(out.task, x_end)),
+            "distance_floor_1m_m": float(ThrowDistance(arm, 1.0)(x_end)),
+            "release_speed_m_s": float(np.linalg.norm(np.asarray(arm.ee_velocity(q_end,
+                                                                                  dq_end)))),
+            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), 1.5 + float(p[2]), g),
+            "violation_deg": math.degrees(out.state_limit_violation_rad()),
+            **_solver_data(out)}
 
 
 def throw(quick: bool) -> ExperimentOutput:
@@ -270,11 +398,21 @@ def throw(quick: bool) -> ExperimentOutput:
     v_lim, v_free = lim.state_limit_violation_rad(), free.state_limit_violation_rad()
     q = np.asarray(lim.solution.xs[:, :2])
     swings = max(count_swings(q[:, 0]), count_swings(q[:, 1]))
+    au = _author_throw(b)
     claims = [
-        number_claim("throw distance with the joint limits, Case I sums 4/4 bar", 3.0, d_lim,
-                     "m", "section 5.3.4: 3 m predicted (robot 2.3 m open loop)", rel_tol=0.25,
-                     why_not=VALVE_WHY + "; the release point (shoulder 1.0 m above the floor, "
-                             "release at T) is a [choice] (MODEL.md 6)"),
+        models_claim("throw distance with the joint limits, Case I sums 4/4 bar", 3.0,
+                     {"thesis_arm_2dof": d_lim, "author_code_2dof": au["distance_m"]}, "m",
+                     "section 5.3.4: 3 m predicted (robot 2.3 m open loop)", rel_tol=0.25,
+                     why_not=f"the floor: thesis_arm_2dof 1.0 m below the shoulder ([choice], "
+                             f"MODEL.md 6), author_code_2dof 1.5 m (the author's code); the "
+                             f"author's model releases at {au['release_speed_m_s']:.2f} m/s "
+                             f"(its Case I hand-speed optimum, free of limits, is 3.9 m/s), "
+                             f"and a 3 m throw from that release point needs at least "
+                             f"{au['speed_for_3m_m_s']:.2f} m/s at the best angle",
+                     extra=f"author_code_2dof release {au['release_speed_m_s']:.2f} m/s, "
+                           f"floor 1.5 m; the same release over a 1.0 m floor: "
+                           f"{au['distance_floor_1m_m']:.2f} m; 3 m needs >= "
+                           f"{au['speed_for_3m_m_s']:.2f} m/s"),
         bound_claim("largest joint-limit violation without the barrier",
                     "without constraints the optimum leaves the joint limits (Fig. 5.14)",
                     math.degrees(v_free), "deg", lower=1.0,
@@ -312,7 +450,48 @@ def throw(quick: bool) -> ExperimentOutput:
             _task_figure("throw_with_limits", "Throw with limits: pressures, stiffness, hand "
                          "speed (Fig. 5.15).", lim), gif]
     data = {"distance_with_limits_m": d_lim, "distance_without_limits_m": d_free,
-            "violation_with_limits_deg": math.degrees(v_lim),
+            "violation_with_limits_deg": math.degrees(v_lim), "author_code_2dof": au,
             "violation_without_limits_deg": math.degrees(v_free), "swings": swings,
             "with_limits": _solver_data(lim), "without_limits": _solver_data(free)}
+    return ExperimentOutput(claims, figs, data)
+
+
+# ------------------------------------------------------------------ kick (5.13)
+
+
+def kick(quick: bool) -> ExperimentOutput:
+    """Kick a ball hanging where the hand rests (thesis 5.3.4, Fig. 5.13: the same cost family
+    as the throw), Case I sums 4 / 4 bar, T = 1.5 s, on both robots."""
+    from artmuscle import tasks
+    from artmuscle.tasks.metrics import final_kick_speed
+    from artmuscle.tasks.run import solve_task
+
+    b = budget(quick)
+    speed, miss, outs = {}, {}, {}
+    for m in MODELS:
+        arm = _arm(m)
+        o = solve_task(tasks.kick(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
+                                  dt_s=b.dt_s), max_iter=b.max_iter)
+        x0, xt = o.task.ocp.x0, o.solution.xs[-1]
+        speed[m] = float(final_kick_speed(o.task, xt))
+        miss[m] = 100 * float(np.linalg.norm(np.asarray(arm.ee_position(xt[:2])
+                                                        - arm.ee_position(x0[:2]))))
+        outs[m] = o
+    claims = [
+        bound_claim("kick: forward hand speed at the ball, judged on author_code_2dof",
+                    "the arm kicks a ball at rest (Fig. 5.13: photographs, no number)",
+                    speed["author_code_2dof"], "m/s", lower=0.5,
+                    text="; ".join(f"{m}: {speed[m]:.2f} m/s, hand {miss[m]:.1f} cm from the "
+                                   "ball" for m in MODELS),
+                    why_not="the solve did not find a strike within the iteration budget"),
+        bound_claim("kick: the hand at the ball at T (distance, author_code_2dof)",
+                    "the hand strikes the ball (Fig. 5.13)", miss["author_code_2dof"], "cm",
+                    lower=0.0, upper=5.0,
+                    why_not="the position weight (200 per m^2, a [choice] of tasks.kick) "
+                            "trades the aim against speed"),
+    ]
+    figs = [_task_figure("kick", "Kick, Case I sums 4 / 4 bar, author_code_2dof (Fig. 5.13).",
+                         outs["author_code_2dof"])]
+    data = {"kick_speed_m_s": speed, "miss_cm": miss,
+            **{m: _solver_data(o) for m, o in outs.items()}}
     return ExperimentOutput(claims, figs, data)

@@ -121,6 +121,11 @@ class Experiment:
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("muscle-curves", "McKibben muscle curves", "Fig. 1.24, eqs 1.27, 3.1, 1.28",
+               "artmuscle.report.exp_model:muscle_curves", ()),
+    Experiment("model-figures", "Volumes, natural frequencies, barrier and friction bounds",
+               "Fig. 3.6, section 3.1.2, Fig. 4.8, eq. C.13",
+               "artmuscle.report.exp_model:model_figures", ("artmuscle.ocp.costs",)),
     Experiment("open-loop-step", "Open-loop elbow pressure step", "Figs 5.2-5.3",
                "artmuscle.report.exp_feedback:open_loop_step", ()),
     Experiment("single-integral", "Single integral action on a Hogan muscle",
@@ -141,6 +146,8 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                "artmuscle.report.exp_ocp:max_hand_speed", OCP_MODULES),
     Experiment("throw", "Ball throw with and without state limits", "Figs 5.14-5.15",
                "artmuscle.report.exp_ocp:throw", (*OCP_MODULES, "artmuscle.report.animation")),
+    Experiment("kick", "Kicking a ball at rest", "Fig. 5.13", "artmuscle.report.exp_ocp:kick",
+               OCP_MODULES),
     Experiment("mpc-mismatch", "Closed-loop MPC on a mismatched plant", "beyond the thesis",
                "artmuscle.report.exp_beyond:mpc_mismatch",
                (*OCP_MODULES, "artmuscle.control.mpc", "artmuscle.robustness.mismatch"),
