@@ -159,7 +159,7 @@ def test_run_missing_failed_ok_and_cached(fake_experiments, tmp_path):
 
 
 def test_registry_and_select():
-    assert len(NAMES) == len(set(NAMES)) == 10
+    assert len(NAMES) == len(set(NAMES)) == 13
     for e in EXPERIMENTS:
         assert ":" in e.function and e.thesis_ref
     assert [e.name for e in select(["throw", "reach"])] == ["reach", "throw"]

@@ -16,7 +16,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from artmuscle.report import plots
-from artmuscle.report.claims import bound_claim, number_claim, statement_claim
+from artmuscle.report.claims import (
+    MODELS,
+    bound_claim,
+    models_claim,
+    number_claim,
+    statement_claim,
+)
 from artmuscle.report.experiments import ExperimentOutput
 from artmuscle.units import PA_PER_BAR
 
@@ -72,7 +78,40 @@ def open_loop_step(quick: bool) -> ExperimentOutput:
             "dotted: static equilibrium of the final pressures.", plot_step_response,
             tr.ts, tr.xs, tr.us, arm.joint_names, res.q_equilibrium_rad,
             title=f"Open-loop step: {label}"))
+    claims.append(_siso_step(arm, p0, duration, dt, data))
     return ExperimentOutput(claims, figures, data)
+
+
+def _siso_step(arm, p0, duration: float, dt: float, data: dict):
+    """Fig. 5.2: both elbow muscles stepped by dP = 1.5 bar the SISO way (3.23: agonist
+    +dP, antagonist -dP) from 2 / 2 bar, on both robots; the amplitude beside (3.23)'s
+    equilibrium without gravity, (K1 + K2) dP / (K3 (P10 + P20))."""
+    from artmuscle.config import load_robot
+    from artmuscle.model.joint import linear_coefficients
+    from artmuscle.simulate import step_response
+
+    dp = 1.5 * PA_PER_BAR
+    p1 = np.asarray(p0) + np.array([0.0, 0.0, dp, -dp])
+    amp, lin = {}, {}
+    for m in MODELS:
+        a = arm if m == arm.name else load_robot(m)
+        res = step_response(a, p0, duration, dt, step_at_s=1.0, step_to_pa=p1)
+        q = np.asarray(res.trajectory.xs[:, 1])
+        amp[m] = float(q[-1] - q[0])
+        c = linear_coefficients(a.joints, p0[2], p0[3])
+        lin[m] = float((c.k1[1] + c.k2[1]) * dp / (c.k3[1] * (p0[2] + p0[3])))
+    data["siso_step"] = {"amplitude_rad": amp, "eq_3_23_no_gravity_rad": lin}
+    return models_claim(
+        "SISO step (3.23), elbow agonist +1.5 bar and antagonist -1.5 bar from 2 / 2 bar: "
+        "amplitude, judged on thesis_arm_2dof (section 5.2 simulates Table B.2's joints)",
+        1.0, amp, "rad", "Fig. 5.2: the response spans about 1 rad (its axis: -0.2 .. 1.2 "
+        "rad)", rel_tol=0.3, judge="thesis_arm_2dof",
+        extra="(3.23) without gravity: " + "; ".join(f"{m} {v:.2f} rad" for m, v in lin.items())
+        + "; on author_code_2dof the elbow runs past its limits: its antagonist, built at "
+          "eps_max and fed 0.5 bar, barely resists",
+        why_not="gravity on the forearm shapes the step ((3.23)'s gravity-free equilibrium is "
+                "shown beside); Fig. 5.2's start pressures are not given (2 / 2 bar here, as "
+                "Fig. 5.3)")
 
 
 # ------------------------------------------------------------------ single integral (4.1-4.2)
@@ -92,6 +131,28 @@ def _instability_onset(p, target_m: float, hi: float = 2000.0) -> float:
         else:
             hi = mid
     return hi
+
+
+def _envelope_step(p, ki: float, target_m: float, duration_s: float, dt_s: float,
+                   envelope_s: float):
+    """The kI step with the commanded position rising as ``xd (1 - exp(-t / T))`` (the
+    start-up reading of section 4.2.1), on a muscle without a lag in the loop."""
+    from artmuscle.control import integral
+
+    class StartupEnvelope(integral.SingleIntegralController):
+        envelope_s: float = 0.05
+
+        def __call__(self, t, x, cstate):
+            dt = t - cstate.t_prev_s
+            xd = self.target_m * (1.0 - jnp.exp(-t / self.envelope_s))
+            u = cstate.command + self.ki_per_m_s * dt * (xd - x[0])
+            return u[None], integral.IntegralState(u, jnp.asarray(t, u.dtype))
+
+    u0 = float(integral.equilibrium_activation(p, jnp.asarray(0.0)))
+    ctrl = StartupEnvelope(ki, target_m, u0, envelope_s)
+    n = round(duration_s / dt_s)
+    run = integral._run(p, ctrl, n, jnp.asarray(dt_s), jnp.asarray(0.0), jnp.asarray(u0))
+    return integral._report(run, jnp.asarray(target_m), jnp.asarray(0.0))
 
 
 def single_integral(quick: bool) -> ExperimentOutput:
@@ -117,6 +178,8 @@ def single_integral(quick: bool) -> ExperimentOutput:
     onset_nolag_stable = integral.is_stable(p, 0.99 * rh, target, with_lag=False) and not \
         integral.is_stable(p, 1.01 * rh, target, with_lag=False)
     over10 = float(rep10.overshoot_pct)
+    env = _envelope_step(p_nolag, 10.0, target, duration, dt, float(p.lag_s))
+    over_env, settle_env = float(env.overshoot_pct), float(env.settling_time_s)
     claims = [
         number_claim("Routh-Hurwitz bound on kI, step to 7 cm (C.8)", 363.0, rh, "1/(m s)",
                      "Appendix C, eq. C.8", rel_tol=0.01),
@@ -130,14 +193,24 @@ def single_integral(quick: bool) -> ExperimentOutput:
         bound_claim("onset of instability with the T = 0.05 s control lag",
                     "(C.8) bound 363 1/(m s) (Appendix C, lag not included)", onset,
                     "1/(m s)", lower=0.9 * rh, upper=1.1 * rh,
-                    why_not="the thesis's bound ignores the first-order lag T = 0.05 s it "
-                            "simulates; with the lag the loop is fourth order and loses "
-                            "stability earlier (MODEL.md 5, the lag is a [choice] of form)"),
-        bound_claim("kI = 10: overshoot of the 7 cm step", "fast, no overshoot (Fig. 4.1)",
+                    why_not="reading 1 (the T = 0.05 s term as a lag in the loop): the loop is "
+                            "fourth order and loses stability before the bound, which "
+                            "ignores the lag; under reading 2 (a start-up envelope on the "
+                            "command, no lag in the loop) the loop is (C.7) and crosses at the "
+                            "bound itself (the (C.7) row)"),
+        bound_claim("kI = 10: overshoot of the 7 cm step, reading 1: the T = 0.05 s term as a "
+                    "first-order lag in the loop", "fast, no overshoot (Fig. 4.1)",
                     over10, "%", lower=0.0, upper=0.5,
-                    why_not=f"the overshoot comes from the control lag (a filter here, its "
-                            f"form is a [choice], MODEL.md 5): without it we get "
+                    why_not=f"a lag inside the loop adds phase and the step overshoots; under "
+                            f"reading 2 (section 4.2.1's words: a (1 - exp(-t/T)) start-up "
+                            f"term 'during the initial setting up of the control', on the "
+                            f"command) it is {over_env:.2f} %, and without any lag "
                             f"{float(rep10_nolag.overshoot_pct):.2f} %"),
+        bound_claim("kI = 10: overshoot of the 7 cm step, reading 2: (1 - exp(-t/T)) start-up "
+                    "envelope on the commanded position, no lag in the loop",
+                    "fast, no overshoot (Fig. 4.1, section 4.2.1)", over_env, "%", lower=0.0,
+                    upper=0.5, text=f"2 % settling {settle_env:.2f} s",
+                    why_not="the integral action alone overshoots"),
         bound_claim("kI = 10: 2 % settling time", "fast (Fig. 4.1)",
                     float(rep10.settling_time_s), "s", lower=0.0, upper=2.0),
         statement_claim("load sweep at kI = 10, rM = 0.02 .. 0.3: linear stability",
@@ -160,6 +233,7 @@ def single_integral(quick: bool) -> ExperimentOutput:
             "overshoot_pct": {f"{g:g}": float(r.overshoot_pct) for g, r in zip(gains, reps,
                                                                                 strict=True)},
             "overshoot_kI10_no_lag_pct": float(rep10_nolag.overshoot_pct),
+            "overshoot_kI10_envelope_pct": over_env, "settling_kI10_envelope_s": settle_env,
             "sweep_overshoot_pct": np.asarray(sweep.overshoot_pct).tolist(),
             "sweep_settling_s": np.asarray(sweep.settling_time_s).tolist()}
     return ExperimentOutput(claims, [fig], data)
@@ -200,6 +274,7 @@ def eap_pi(quick: bool) -> ExperimentOutput:
     rt = np.array([float(epi.response_time(jnp.asarray(ts[i]), jnp.asarray(xs[i]),
                                            jnp.asarray(targets[i] * 1e-3)))
                    for i in range(len(targets))])
+    swapped = _swapped_gains(params, n, dt)
     tail = max(1, n // 20)
     sse_mm = 1e3 * np.abs(targets[:, None] * 1e-3 - xs[:, -tail:]).mean(axis=1)
     gains = epi.linear_pi_gains(2.2e-3, 3.7, 2.0)
@@ -222,11 +297,19 @@ def eap_pi(quick: bool) -> ExperimentOutput:
                      why_not="the model is symmetric in u; the strip was not (Table 2.2)"),
         number_claim("95 % response time, +1 mm step", 1.97, rt[list(targets).index(1.0)], "s",
                      "Table 2.2", rel_tol=0.25,
-                     why_not="at |u| <= 0.5 V Table 2.1 gives 2.5 mm/V / (1 + 6 s); PI (1, 2) "
-                             "closes it with damping 0.32, so the model overshoots and settles "
-                             "slowly; Table 2.2 is experimental and the thesis itself notes "
-                             "simulation and experiment disagree (Fig. 2.8). The varying-"
-                             "voltage form of (2.8) is a [choice] (model.time_base)"),
+                     why_not="Table 2.2's (kP, kI) = (1, 2) is likely (2, 1) transposed: "
+                             "section 2.3.2 derives kP = ulim / xref = 2 V/mm and kI = 1 for a "
+                             f"1 mm reference; with (2, 1) the +1 mm step takes "
+                             f"{swapped['rt_s']['1']:.2f} s ({swapped['overshoot_pct']['1']:.1f} "
+                             "% overshoot), see the next row. Under (1, 2) the low-voltage "
+                             "plant of Table 2.1 (2.5 mm/V, T = 6 s) closes with damping 0.32"),
+        number_claim("95 % response time, +1 mm step, (kP, kI) = (2, 1) (section 2.3.2's "
+                     "derivation)", 1.97, swapped["rt_s"]["1"], "s", "Table 2.2",
+                     rel_tol=0.25, why_not="the low-voltage model is slower than the strip"),
+        number_claim("overshoot of the +1 mm step, (kP, kI) = (2, 1)", 0.0,
+                     swapped["overshoot_pct"]["1"], "%", "Table 2.2 (steady, no overshoot "
+                     "reported)", abs_tol=5.0,
+                     why_not="the low-voltage model is under-damped under (2, 1) as well"),
         bound_claim("steady-state error of the steps, max over +-0.5 .. +-3 mm",
                     "within +-0.02 mm (Table 2.2)", float(sse_mm.max()), "mm", lower=0.0,
                     upper=0.02, why_not="the run is too short for the saturated steps to "
@@ -234,8 +317,11 @@ def eap_pi(quick: bool) -> ExperimentOutput:
         bound_claim("small steps (|xd| <= 1 mm): largest 95 % response time",
                     "about 2 s (Table 2.2)",
                     float(max(rt[list(targets).index(v)] for v in small)), "s", lower=0.0,
-                    upper=2.5, why_not="see the +1 mm row: the identified low-voltage model "
-                                       "is under-damped under PI (1, 2)"),
+                    upper=2.5, why_not="under PI (1, 2) the identified low-voltage model is "
+                                       "under-damped; with (2, 1), derived for a 1 mm "
+                                       "reference: " + ", ".join(
+                                           f"{k} mm {v:.2f} s" for k, v in
+                                           swapped["rt_s"].items())),
     ]
     for (a, T, bound), rep in zip(sine_specs, sines, strict=True):
         claims.append(bound_claim(
@@ -262,8 +348,26 @@ def eap_pi(quick: bool) -> ExperimentOutput:
             "steady_state_error_mm": sse_mm.tolist(),
             "kp_v_per_mm": gains.kp_v_per_m / 1e3, "ki_v_per_mm_s": gains.ki_v_per_m_s / 1e3,
             "sine_max_error_mm": [1e3 * float(r.max_abs_error_m) for r in sines],
-            "ramp_error_mm": ramp_mm}
+            "ramp_error_mm": ramp_mm, "gains_2_1": swapped}
     return ExperimentOutput(claims, figs, data)
+
+
+def _swapped_gains(params, n: int, dt: float) -> dict:
+    """The +-0.5 and +-1 mm steps under (kP, kI) = (2, 1) (V/mm, V/(mm s)): 95 % response
+    time (s) and overshoot (%), keyed by the target in mm."""
+    from artmuscle.control import eap_pi as epi
+
+    targets = np.array([-1.0, -0.5, 0.5, 1.0])
+    ts, xs, _ = (np.asarray(a) for a in _eap_steps(params, jnp.asarray(targets * 1e-3),
+                                                    jnp.asarray(2000.0), jnp.asarray(1000.0),
+                                                    n, jnp.asarray(dt)))
+    rt, over = {}, {}
+    for i, t in enumerate(targets):
+        rt[f"{t:g}"] = float(epi.response_time(jnp.asarray(ts[i]), jnp.asarray(xs[i]),
+                                               jnp.asarray(t * 1e-3)))
+        over[f"{t:g}"] = float(max(0.0, np.max(xs[i] * np.sign(t)) - abs(t) * 1e-3)
+                               / (abs(t) * 1e-3) * 100)
+    return {"rt_s": rt, "overshoot_pct": over}
 
 
 def _eap_open_loop_figure(t_s, x_mm, volts):
@@ -310,21 +414,28 @@ def pi_tracking(quick: bool) -> ExperimentOutput:
         "same sine at 0.5 Hz": Sine(jnp.array([0.0, deg(30.0)]), jnp.array([0.0, deg(20.0)]),
                                     0.5),
     }
-    runs, rms = [], {}
-    for label, ref in refs.items():
-        ctrl = FeedForwardPI(arm=arm, reference=ref, kp_pa_rad=kp, ki_pa_rad_s=ki,
+    def track(a, ref, kp, ki):
+        """Elbow RMS error (deg) after t = 1 s, and the run's plotted arrays."""
+        ctrl = FeedForwardPI(arm=a, reference=ref, kp_pa_rad=kp, ki_pa_rad_s=ki,
                              pressure_sum_pa=sums)
-        q0 = ref(0.0)
-        x0 = arm.make_state(q0, pressures_pa=ctrl.feedforward(0.0))
-        tr = closed_loop(arm, ctrl, x0, dt, n_steps)
+        x0 = a.make_state(ref(0.0), pressures_pa=ctrl.feedforward(0.0))
+        tr = closed_loop(a, ctrl, x0, dt, n_steps)
         ts = np.asarray(tr.ts)
         qr = np.asarray(jax.vmap(ref)(tr.ts))
         q = np.asarray(tr.xs[:, :2])
         after = ts >= 1.0  # after the start transient from the reference's initial state
-        rms[label] = float(np.sqrt(np.mean(np.rad2deg(q[after, 1] - qr[after, 1]) ** 2)))
+        err = float(np.sqrt(np.mean(np.rad2deg(q[after, 1] - qr[after, 1]) ** 2)))
         sl = slice(None, None, 10)
-        runs.append((label, ts[sl], q[sl, 1], qr[sl, 1], np.asarray(tr.us)[::10, 2:4]))
+        return err, (ts[sl], q[sl, 1], qr[sl, 1], np.asarray(tr.us)[::10, 2:4])
+
+    runs, rms = [], {}
+    for label, ref in refs.items():
+        rms[label], arrays = track(arm, ref, kp, ki)
+        runs.append((label, *arrays))
     labels = list(refs)
+    fast = refs[labels[2]]
+    rerun = {"gains_x5": track(arm, fast, 5 * kp, 5 * ki)[0],
+             "author_code_2dof": track(load_robot("author_code_2dof"), fast, kp, ki)[0]}
     claims = [
         bound_claim("trapezoid tracking, elbow RMS error after t = 1 s",
                     "very good tracking (Fig. 5.4, no number)", rms[labels[0]], "deg",
@@ -337,9 +448,14 @@ def pi_tracking(quick: bool) -> ExperimentOutput:
                     "slowly varying trajectories tracked very well up to 0.5 Hz; worse at "
                     "higher frequency (hysteresis, not modelled)", rms[labels[2]], "deg",
                     lower=0.0, upper=3.0,
-                    why_not="our model has no hysteresis (MODEL.md 1), so what degrades the "
-                            "tracking here is the valve bandwidth wn = 2 pi fv / V with the "
-                            "[choice] fv = 380 cm^3/s, and the default gains"),
+                    text=f"re-runs at 0.5 Hz: gains x5 {rerun['gains_x5']:.2f} deg; "
+                         f"author_code_2dof (valves 3-8x slower) {rerun['author_code_2dof']:.2f}"
+                         " deg",
+                    why_not=f"the thesis gives no PI gains; ours (1 bar/rad, 2 bar/(rad s)) "
+                            f"are what limits it: 5x the gains give {rerun['gains_x5']:.2f} "
+                            f"deg RMS; the valves are not the cause here (thesis_arm_2dof's are "
+                            f"faster than the author's, whose model gives "
+                            f"{rerun['author_code_2dof']:.2f} deg); no hysteresis is modelled"),
         statement_claim("tracking error grows with the frequency (0.1 -> 0.5 Hz)",
                         "performance deteriorates with frequency (section 5.2.2)",
                         f"{rms[labels[1]]:.2f} -> {rms[labels[2]]:.2f} deg RMS",
@@ -349,4 +465,5 @@ def pi_tracking(quick: bool) -> ExperimentOutput:
     fig = plots.tracking_figure("pi_tracking", runs, "Feed-forward PI on the elbow (Case I, "
                                 "sums 3/4 bar, gains 1 bar/rad, 2 bar/(rad s), 1 kHz): "
                                 "trapezoid (Fig. 5.4), 0.1 Hz sine (Fig. 5.5), 0.5 Hz sine.")
-    return ExperimentOutput(claims, [fig], {"elbow_rms_error_deg": rms})
+    return ExperimentOutput(claims, [fig], {"elbow_rms_error_deg": rms,
+                                            "rerun_0p5hz_rms_deg": rerun})
