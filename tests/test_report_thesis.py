@@ -69,3 +69,31 @@ def test_dry_friction_bound_formula():
     assert exp_model.dry_friction_bound(4.0) == pytest.approx(9.81, abs=1e-9)
     assert exp_model.dry_friction_bound(1.0, mass_ratio=0.1, xmax_m=0.05) == pytest.approx(
         4 * exp_model.dry_friction_bound(1.0))
+
+
+def test_kI_10_under_both_readings_of_the_lag():
+    """Section 4.2.1's 0.05 s term: as a lag in the loop the kI = 10 step overshoots 1.97 %
+    (the report's reading 1); as a start-up envelope on the command it does not (reading 2)."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from artmuscle.control import integral
+    from artmuscle.report.exp_feedback import _envelope_step
+
+    p = integral.HoganMuscle()
+    lagged = integral.step_experiment(p, 10.0, 0.07, duration_s=4.0, dt_s=2e-3)
+    assert float(lagged.overshoot_pct) == pytest.approx(1.97, abs=0.05)
+    nolag = eqx.tree_at(lambda m: m.lag_s, p, jnp.asarray(0.0))
+    env = _envelope_step(nolag, 10.0, 0.07, 4.0, 2e-3, 0.05)
+    assert float(env.overshoot_pct) < 0.01
+    assert float(env.settling_time_s) == pytest.approx(0.87, abs=0.03)
+
+
+def test_table_2_2_with_the_gains_transposed():
+    """(kP, kI) = (2, 1): the +1 mm step reaches 95 % in 2.32 s with 4.1 % overshoot."""
+    from artmuscle.model import eap
+    from artmuscle.report.exp_feedback import _swapped_gains
+
+    out = _swapped_gains(eap.load_eap(), 1000, 0.01)
+    assert out["rt_s"]["1"] == pytest.approx(2.32, abs=0.05)
+    assert out["overshoot_pct"]["1"] == pytest.approx(4.1, abs=0.2)
