@@ -8,6 +8,7 @@ MODEL.md sections 5-7 and the thesis text, and every disagreement names its reas
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -434,7 +435,11 @@ def pi_tracking(quick: bool) -> ExperimentOutput:
         runs.append((label, *arrays))
     labels = list(refs)
     fast = refs[labels[2]]
-    rerun = {"gains_x5": track(arm, fast, 5 * kp, 5 * ki)[0],
+    quick_valves = eqx.tree_at(lambda a: a.valve, arm, dataclasses.replace(
+        arm.valve, flow_constant_cm3_s=10 * arm.valve.flow_constant_cm3_s))
+    rerun = {"gains_x2": track(arm, fast, 2 * kp, 2 * ki)[0],
+             "gains_x5": track(arm, fast, 5 * kp, 5 * ki)[0],
+             "fv_x10": track(quick_valves, fast, kp, ki)[0],
              "author_code_2dof": track(load_robot("author_code_2dof"), fast, kp, ki)[0]}
     claims = [
         bound_claim("trapezoid tracking, elbow RMS error after t = 1 s",
@@ -448,14 +453,14 @@ def pi_tracking(quick: bool) -> ExperimentOutput:
                     "slowly varying trajectories tracked very well up to 0.5 Hz; worse at "
                     "higher frequency (hysteresis, not modelled)", rms[labels[2]], "deg",
                     lower=0.0, upper=3.0,
-                    text=f"re-runs at 0.5 Hz: gains x5 {rerun['gains_x5']:.2f} deg; "
-                         f"author_code_2dof (valves 3-8x slower) {rerun['author_code_2dof']:.2f}"
-                         " deg",
-                    why_not=f"the thesis gives no PI gains; ours (1 bar/rad, 2 bar/(rad s)) "
-                            f"are what limits it: 5x the gains give {rerun['gains_x5']:.2f} "
-                            f"deg RMS; the valves are not the cause here (thesis_arm_2dof's are "
-                            f"faster than the author's, whose model gives "
-                            f"{rerun['author_code_2dof']:.2f} deg); no hysteresis is modelled"),
+                    text="re-runs at 0.5 Hz: " + ", ".join(
+                        f"{k.replace('_', ' ')} {v:.2f} deg" for k, v in rerun.items()),
+                    why_not=f"no one cause, as the re-runs show: 2x the gains give "
+                            f"{rerun['gains_x2']:.2f} deg but 5x give {rerun['gains_x5']:.2f} "
+                            f"(the valve lag bounds the gains), valves 10x faster "
+                            f"{rerun['fv_x10']:.2f} deg, the author's slower valves "
+                            f"{rerun['author_code_2dof']:.2f} deg; the thesis gives no PI "
+                            "gains, and its robot's hysteresis is not modelled"),
         statement_claim("tracking error grows with the frequency (0.1 -> 0.5 Hz)",
                         "performance deteriorates with frequency (section 5.2.2)",
                         f"{rms[labels[1]]:.2f} -> {rms[labels[2]]:.2f} deg RMS",

@@ -293,7 +293,8 @@ def max_hand_speed(quick: bool) -> ExperimentOutput:
                 f"slower give {re['thesis_fv_over_3p5']:.2f} m/s in Case II")
     why2 = (f"the Case II optimum on author_code_2dof swings {a_viol[1]:.2f} rad beyond the "
             f"joint limits (Case I: {a_viol[0]:.2f} rad; the task has no limit barrier); with "
-            f"every muscle bounded to 4 bar it reaches {re['author_4bar_all']:.2f} m/s")
+            f"every muscle bounded to 4 bar it reaches {re['author_4bar_all']:.2f} m/s (Case "
+            f"II / Case I {re['author_4bar_all'] / v1['author_code_2dof']:.2f})")
     r = {m: v2[m] / v1[m] for m in MODELS}
     s1 = {m: np.asarray(runs[m][0].stiffness.full).mean(axis=0) for m in MODELS}
     s2 = {m: np.asarray(runs[m][1].stiffness.full).mean(axis=0) for m in MODELS}
@@ -406,8 +407,8 @@ def throw(quick: bool) -> ExperimentOutput:
                      why_not=f"the floor: thesis_arm_2dof 1.0 m below the shoulder ([choice], "
                              f"MODEL.md 6), author_code_2dof 1.5 m (the author's code); the "
                              f"author's model releases at {au['release_speed_m_s']:.2f} m/s "
-                             f"(its Case I hand-speed optimum, free of limits, is 3.9 m/s), "
-                             f"and a 3 m throw from that release point needs at least "
+                             f"inside the limits, and a 3 m throw from that release point "
+                             f"needs at least "
                              f"{au['speed_for_3m_m_s']:.2f} m/s at the best angle",
                      extra=f"author_code_2dof release {au['release_speed_m_s']:.2f} m/s, "
                            f"floor 1.5 m; the same release over a 1.0 m floor: "
