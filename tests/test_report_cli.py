@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from artmuscle.cli import app
 from artmuscle.report.experiments import NAMES
 
-pytestmark = pytest.mark.slow(minutes=8)  # the quick report: the longest test file
+pytestmark = pytest.mark.slow(minutes=12)  # the quick report: the longest test file
 
 CHROMIUM = "/usr/bin/chromium"
 MAGIC = {"image/png": b"\x89PNG\r\n\x1a\n", "image/gif": b"GIF8"}
@@ -193,3 +193,35 @@ def test_report_renders_in_headless_chromium(quick_run, tmp_path):
     errors = [ln for ln in console if re.search(r"error|uncaught", ln, re.I)]
     assert not errors, errors
     assert shutil.which(CHROMIUM)
+
+
+def test_quick_numbers_of_the_thesis_rows(quick_run):
+    """The quick run's numbers behind the rows of issue 16, as measured when they were written
+    (both 2-DoF robots; the re-runs that explain the gaps). Tolerances cover solver noise."""
+    _, doc = quick_run
+    data = {n: e["data"] for n, e in doc["experiments"].items()}
+    hand = data["max-hand-speed"]
+    assert hand["case1_m_s"]["author_code_2dof"] == pytest.approx(3.94, abs=0.2)
+    assert hand["case1_m_s"]["thesis_arm_2dof"] == pytest.approx(5.36, abs=0.3)  # dt 0.01
+    assert hand["case2_m_s"]["author_code_2dof"] == pytest.approx(5.04, abs=0.3)
+    assert hand["reruns_case2_m_s"]["author_4bar_all"] == pytest.approx(3.98, abs=0.3)
+    assert hand["reruns_case2_m_s"]["thesis_fv_over_3p5"] == pytest.approx(4.97, abs=0.4)
+    elbow = data["max-elbow-speed"]
+    assert elbow["elbow_speed_rad_s"]["author_code_2dof"] > 0  # a flexion whip
+    assert elbow["author_eps0_0p1_elbow_speed_rad_s"] == pytest.approx(-25.3, abs=2.0)
+    throw = data["throw"]["author_code_2dof"]
+    assert throw["distance_m"] == pytest.approx(1.89, abs=0.15)
+    assert throw["speed_for_3m_m_s"] == pytest.approx(4.29, abs=0.1)
+    ceiling = data["reach"]["stiffness_ceiling_nm_rad"]
+    assert ceiling["thesis_arm_2dof"][0] == pytest.approx(7.06, abs=0.01)
+    assert ceiling["author_code_2dof"][0] == pytest.approx(26.24, abs=0.01)
+    assert data["kick"]["miss_cm"]["author_code_2dof"] < 5.0
+    siso = data["open-loop-step"]["siso_step"]
+    assert siso["amplitude_rad"]["thesis_arm_2dof"] == pytest.approx(1.12, abs=0.02)
+    assert siso["eq_3_23_no_gravity_rad"]["thesis_arm_2dof"] == pytest.approx(1.47, abs=0.01)
+    pi = data["pi-tracking"]["rerun_0p5hz_rms_deg"]
+    assert pi["gains_x2"] == pytest.approx(3.18, abs=0.1)
+    assert pi["fv_x10"] == pytest.approx(3.16, abs=0.1)
+    assert pi["author_code_2dof"] == pytest.approx(8.65, abs=0.3)
+    assert data["single-integral"]["overshoot_kI10_envelope_pct"] < 0.01
+    assert data["eap-pi"]["gains_2_1"]["rt_s"]["1"] == pytest.approx(2.32, abs=0.05)

@@ -296,21 +296,7 @@ def eap_pi(quick: bool) -> ExperimentOutput:
         number_claim("95 % response time, -3 mm step (saturated)", 24.2, rt[0], "s",
                      "Table 2.2", rel_tol=0.2,
                      why_not="the model is symmetric in u; the strip was not (Table 2.2)"),
-        number_claim("95 % response time, +1 mm step", 1.97, rt[list(targets).index(1.0)], "s",
-                     "Table 2.2", rel_tol=0.25,
-                     why_not="Table 2.2's (kP, kI) = (1, 2) is likely (2, 1) transposed: "
-                             "section 2.3.2 derives kP = ulim / xref = 2 V/mm and kI = 1 for a "
-                             f"1 mm reference; with (2, 1) the +1 mm step takes "
-                             f"{swapped['rt_s']['1']:.2f} s ({swapped['overshoot_pct']['1']:.1f} "
-                             "% overshoot), see the next row. Under (1, 2) the low-voltage "
-                             "plant of Table 2.1 (2.5 mm/V, T = 6 s) closes with damping 0.32"),
-        number_claim("95 % response time, +1 mm step, (kP, kI) = (2, 1) (section 2.3.2's "
-                     "derivation)", 1.97, swapped["rt_s"]["1"], "s", "Table 2.2",
-                     rel_tol=0.25, why_not="the low-voltage model is slower than the strip"),
-        number_claim("overshoot of the +1 mm step, (kP, kI) = (2, 1)", 0.0,
-                     swapped["overshoot_pct"]["1"], "%", "Table 2.2 (steady, no overshoot "
-                     "reported)", abs_tol=5.0,
-                     why_not="the low-voltage model is under-damped under (2, 1) as well"),
+        *_swapped_rows(swapped, float(rt[list(targets).index(1.0)])),
         bound_claim("steady-state error of the steps, max over +-0.5 .. +-3 mm",
                     "within +-0.02 mm (Table 2.2)", float(sse_mm.max()), "mm", lower=0.0,
                     upper=0.02, why_not="the run is too short for the saturated steps to "
@@ -351,6 +337,27 @@ def eap_pi(quick: bool) -> ExperimentOutput:
             "sine_max_error_mm": [1e3 * float(r.max_abs_error_m) for r in sines],
             "ramp_error_mm": ramp_mm, "gains_2_1": swapped}
     return ExperimentOutput(claims, figs, data)
+
+
+def _swapped_rows(swapped: dict, rt_plus1_s: float) -> list:
+    """The +1 mm rows: response time under Table 2.2's (1, 2) (``rt_plus1_s``), and under
+    (kP, kI) = (2, 1) response time and overshoot."""
+    return [
+        number_claim("95 % response time, +1 mm step", 1.97, rt_plus1_s, "s",
+                     "Table 2.2", rel_tol=0.25,
+                     why_not="Table 2.2's (kP, kI) = (1, 2) is likely (2, 1) transposed: "
+                             "section 2.3.2 derives kP = ulim / xref = 2 V/mm and kI = 1 for a "
+                             f"1 mm reference; with (2, 1) the +1 mm step takes "
+                             f"{swapped['rt_s']['1']:.2f} s ({swapped['overshoot_pct']['1']:.1f} "
+                             "% overshoot), see the next row. Under (1, 2) the low-voltage "
+                             "plant of Table 2.1 (2.5 mm/V, T = 6 s) closes with damping 0.32"),
+        number_claim("95 % response time, +1 mm step, (kP, kI) = (2, 1) (section 2.3.2's "
+                     "derivation)", 1.97, swapped["rt_s"]["1"], "s", "Table 2.2",
+                     rel_tol=0.25, why_not="the low-voltage model is slower than the strip"),
+        number_claim("overshoot of the +1 mm step, (kP, kI) = (2, 1)", 0.0,
+                     swapped["overshoot_pct"]["1"], "%", "Table 2.2 (steady, no overshoot "
+                     "reported)", abs_tol=5.0,
+                     why_not="the low-voltage model is under-damped under (2, 1) as well")]
 
 
 def _swapped_gains(params, n: int, dt: float) -> dict:
