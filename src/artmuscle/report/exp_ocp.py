@@ -261,8 +261,9 @@ def _case2(arm, b: Budget):
                       max_iter=b.max_iter)
 
 
-def _reruns(b: Budget) -> dict[str, float]:
-    """Case II hand speeds of the re-runs that test the explanations of the gap (m/s)."""
+def _reruns(b: Budget) -> dict:
+    """Case II hand speeds (m/s) of the re-runs that test the explanations of the gap, and
+    the mean stiffness (N m/rad, per joint) of the author's model bounded to 4 bar."""
     import dataclasses
 
     import equinox as eqx
@@ -271,9 +272,21 @@ def _reruns(b: Budget) -> dict[str, float]:
     slow_valve = dataclasses.replace(
         thesis.valve, flow_constant_cm3_s=thesis.valve.flow_constant_cm3_s / AUTHOR_VOLUME_RATIO)
     slow = eqx.tree_at(lambda a: a.valve, thesis, slow_valve)
-    four = dataclasses.replace(author, muscle_pressure_max_pa=(4e5,) * author.n_muscles)
+    four = _case2(dataclasses.replace(author, muscle_pressure_max_pa=(4e5,) * author.n_muscles),
+                  b)
     return {"thesis_fv_over_3p5": float(_case2(slow, b).ee_speed_m_s[-1]),
-            "author_4bar_all": float(_case2(four, b).ee_speed_m_s[-1])}
+            "author_4bar_all": float(four.ee_speed_m_s[-1]),
+            "author_4bar_all_stiffness_nm_rad": np.asarray(four.stiffness.full).mean(
+                axis=0).tolist()}
+
+
+def _compliance_why(case1, case2, four_bar, violation_rad: float) -> str:
+    """Why Case II is not more compliant on the author's model, from this report's numbers."""
+    return (f"on author_code_2dof the shoulder is more compliant in Case II ({case2[0]:.1f} "
+            f"against {case1[0]:.1f} N m/rad) but the elbow is "
+            f"not ({case2[1]:.1f} against {case1[1]:.1f}); with every muscle at most 4 bar "
+            f"Case II's means are {four_bar[0]:.1f}, {four_bar[1]:.1f} N m/rad. The Case II "
+            f"optimum also swings {violation_rad:.2f} rad past the joint limits")
 
 
 def max_hand_speed(quick: bool) -> ExperimentOutput:
@@ -318,9 +331,9 @@ def max_hand_speed(quick: bool) -> ExperimentOutput:
                                   + ", Case II " + ", ".join(f"{v:.1f}" for v in s2[m])
                                   for m in MODELS) + " N m/rad",
                         compliant["author_code_2dof"],
-                        why_not="Case II gains speed by co-contracting (stiffening) to store "
-                                "and release energy rather than by staying compliant; its "
-                                f"optimum also leaves the joint limits ({a_viol[1]:.2f} rad)"),
+                        why_not=_compliance_why(s1["author_code_2dof"], s2["author_code_2dof"],
+                                                re["author_4bar_all_stiffness_nm_rad"],
+                                                a_viol[1])),
     ]
     th = runs["thesis_arm_2dof"]
     figs = [plots.compare_figure("max_hand_speed_stiffness",
