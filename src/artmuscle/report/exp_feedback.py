@@ -460,8 +460,9 @@ def pi_tracking(quick: bool) -> ExperimentOutput:
                     "slowly varying trajectories tracked very well up to 0.5 Hz; worse at "
                     "higher frequency (hysteresis, not modelled)", rms[labels[2]], "deg",
                     lower=0.0, upper=3.0,
-                    text="re-runs at 0.5 Hz: " + ", ".join(
-                        f"{k.replace('_', ' ')} {v:.2f} deg" for k, v in rerun.items()),
+                    text=f"re-runs at 0.5 Hz: gains x2 {rerun['gains_x2']:.2f} deg, gains x5 "
+                         f"{rerun['gains_x5']:.2f}, valves x10 {rerun['fv_x10']:.2f}, "
+                         f"author_code_2dof {rerun['author_code_2dof']:.2f}",
                     why_not=f"no one cause, as the re-runs show: 2x the gains give "
                             f"{rerun['gains_x2']:.2f} deg but 5x give {rerun['gains_x5']:.2f} "
                             f"(the valve lag bounds the gains), valves 10x faster "
