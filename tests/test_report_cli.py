@@ -1,9 +1,9 @@
 """``artmuscle reproduce --quick``: the CI run of the reproduction report, checked end to end,
 and the report rendered in a real (headless Chromium) browser.
 
-The quick run is the heaviest test of the suite (a few minutes on 2 cores: one iLQR compile
-per problem structure); it runs once per session into a fresh folder (its own results cache)
-and every check below reads that run.
+The quick run is the heaviest test of the suite (16 min cold on the loaded 2-core machine, 7
+of them the 7-DoF arm; one iLQR compile per problem structure and robot); it runs once per
+session into a fresh folder (its own results cache) and every check below reads that run.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from artmuscle.cli import app
 from artmuscle.report.experiments import NAMES
 
-pytestmark = pytest.mark.slow(minutes=12)  # the quick report: the longest test file
+pytestmark = pytest.mark.slow(minutes=10)  # the quick report: the longest test file
 
 CHROMIUM = "/usr/bin/chromium"
 MAGIC = {"image/png": b"\x89PNG\r\n\x1a\n", "image/gif": b"GIF8"}
