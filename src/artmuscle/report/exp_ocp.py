@@ -1,7 +1,7 @@
-"""Report experiments with iLQR on the 2-DoF thesis arm (chapter 5.3): reach with two loads
-and the feed-forward PI (Figs 5.6-5.7), maximum elbow speed (Fig. 5.8), maximum hand speed in
+"""Report experiments with iLQR on the 2-DoF arms (chapter 5.3): reach with two loads and
+the feed-forward PI (Figs 5.6-5.7), maximum elbow speed (Fig. 5.8), maximum hand speed in
 Case I and Case II (Figs 5.10-5.12), the throw with and without state limits (Figs
-5.14-5.15, with an animated arm).
+5.14-5.15, with an animated arm) and the kick (Fig. 5.13).
 
 Quick mode keeps the thesis's horizons where they matter (1 s for the speed tasks) and
 coarsens the step and the iteration budget; the same ``max_iter`` everywhere in a mode keeps
@@ -390,7 +390,9 @@ def _author_throw(b: Budget) -> dict:
 
 def throw(quick: bool) -> ExperimentOutput:
     """Task 4: throw distance, Case I with sums 4 and 4 bar, with and without the eq.-4.11
-    barrier on the thesis joint limits [-28.5, 114.6] deg; animated arm of the limited throw."""
+    barrier on the thesis joint limits [-28.5, 114.6] deg (thesis_arm_2dof, floor 1.0 m), and
+    limited on author_code_2dof over the author's 1.5 m floor; animated arm of the limited
+    throw."""
     import jax
 
     from artmuscle import tasks
