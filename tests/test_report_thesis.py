@@ -97,3 +97,14 @@ def test_table_2_2_with_the_gains_transposed():
     out = _swapped_gains(eap.load_eap(), 1000, 0.01)
     assert out["rt_s"]["1"] == pytest.approx(2.32, abs=0.05)
     assert out["overshoot_pct"]["1"] == pytest.approx(4.1, abs=0.2)
+
+
+def test_speed_a_throw_needs():
+    """The throw row's 'a 3 m throw needs at least v': the best-angle range from height h,
+    R = v / g sqrt(v^2 + 2 g h), inverted; 45 deg from the floor gives R = v^2 / g."""
+    from artmuscle.report.exp_ocp import _speed_for_range
+
+    assert _speed_for_range(3.0, 0.0, 9.81) == pytest.approx(math.sqrt(3.0 * 9.81), rel=1e-9)
+    v = _speed_for_range(3.0, 1.0, 9.81)
+    assert v == pytest.approx(4.606, abs=1e-3)
+    assert v / 9.81 * math.sqrt(v * v + 2 * 9.81 * 1.0) == pytest.approx(3.0, rel=1e-9)
