@@ -43,6 +43,11 @@ def serve(
                                          help="Vent and forget the host after this long "
                                               "without a datagram from it, s (default: 5 "
                                               "periods, at least 0.05 s)."),
+    lockstep: bool = typer.Option(False, "--lockstep",
+                                  help="Advance the physics one period per command and "
+                                       "answer each with the next frame, instead of the "
+                                       "wall clock (a test mode: a loaded machine then "
+                                       "changes nothing)."),
     json_out: bool = JsonOption,
 ) -> None:
     """Serve the arm model as the lab's I/O module until interrupted (Ctrl-C)."""
@@ -87,7 +92,8 @@ def serve(
 
         stats = serve(arm, host, port, duration_s=duration_s, on_ready=ready, faults=faults,
                       byte_order=byte_order, host_timeout_s=host_timeout_s,  # type: ignore[arg-type]
-                      plant=plant, sensor_seed=seed, internal_dt_s=internal_dt_s)
+                      plant=plant, sensor_seed=seed, internal_dt_s=internal_dt_s,
+                      lockstep=lockstep)
         err_console.print(f"stopped: {stats.inits} initialisations, {stats.frames_sent} "
                           f"frames, {stats.commands} commands, {stats.protocol_errors} "
                           f"malformed datagrams", highlight=False)

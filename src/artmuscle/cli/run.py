@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -42,17 +43,27 @@ def run(
                                               "ready this long after it started sends the "
                                               "plan's command instead (counted), ms "
                                               "(default 0.8 periods)."),
+    settle_s: float = typer.Option(2.0, "--settle-s",
+                                   help="mpc:/gains:TASK: hold the task's initial pressures "
+                                        "this long before the task starts (it starts at "
+                                        "rest there), s."),
     log: Path = typer.Option(None, "--log", help="Write the per-tick CSV log here."),
     limit_action: str = typer.Option("zero-all", "--limit-action",
                                      help="Joint-limit guard: zero-all or vent-agonist."),
-    slew_bar_s: float = typer.Option(100.0, "--slew-bar-s",
-                                     help="Pressure slew-rate limit, bar/s."),
+    slew_bar_s: float = typer.Option(None, "--slew-bar-s",
+                                     help="Pressure slew-rate limit, bar/s (default 100; "
+                                          "mpc:/gains:TASK: at least the plan's fastest "
+                                          "step per period, so the plan goes out whole)."),
     realtime: bool = typer.Option(False, "--realtime",
                                   help="Try SCHED_FIFO scheduling (reported, not required)."),
     cpu: int = typer.Option(None, "--cpu", help="Pin the loop to this CPU (if allowed)."),
     spin_us: float = typer.Option(300.0, "--spin-us",
                                   help="Busy-poll this many microseconds before each tick "
                                        "instead of sleeping (0: always sleep)."),
+    lockstep: bool = typer.Option(False, "--lockstep",
+                                  help="Tick on each fresh frame instead of the clock, never "
+                                       "skip or fall back (a test mode: with device serve "
+                                       "--lockstep the run is the simulation's loop)."),
     byte_order: str = typer.Option("little", "--byte-order", help="little or big."),
     init_timeout_s: float = typer.Option(2.0, "--init-timeout-s",
                                          help="Wait this long for the module's reply, s."),
@@ -87,13 +98,16 @@ def run(
             err_console.print(f"solving {controller} on {arm.name} ...", highlight=False)
             plan = build_task_plan(controller, arm, period_ms=period_ms, horizon_s=horizon_s,
                                    delay_ms=delay_ms, adapt_valves=adapt_valves,
-                                   task_horizon_s=task_horizon_s)
+                                   task_horizon_s=task_horizon_s, settle_s=settle_s)
         run_s = duration_s if duration_s is not None else (
             plan.duration_s if plan is not None else 10.0)
+        slew = slew_bar_s if slew_bar_s is not None else max(
+            100.0, math.ceil(plan.plan_slew_bar_s) if plan is not None else 0.0)
         cfg = LoopConfig(period_ms=period_ms, duration_s=run_s, tick_budget_ms=tick_budget_ms,
-                         slew_rate_bar_s=slew_bar_s, limit_action=limit_action,  # type: ignore[arg-type]
+                         slew_rate_bar_s=slew, limit_action=limit_action,  # type: ignore[arg-type]
                          realtime=realtime, cpu=cpu, init_timeout_s=init_timeout_s,
-                         spin_us=spin_us, ride_through=tuple(ride_through or ()))
+                         spin_us=spin_us, ride_through=tuple(ride_through or ()),
+                         lockstep=lockstep)
         if log is not None and not log.parent.exists():
             raise InputError(f"--log {log}: directory {log.parent} does not exist")
         lc = build_controller(controller, arm) if plan is None else None
@@ -117,6 +131,8 @@ def run(
                                              trace.pdes_pa)
             doc["task_metric_name"] = registry_metric_name(plan.task.name)
             doc["plan_solve_s"] = plan.solve_s
+            doc["settle_s"] = plan.settle_s
+            doc["slew_bar_s"] = slew
         if json_out:
             emit_json(doc)
         else:

@@ -289,9 +289,10 @@ class MPCState(eqx.Module):
 class RecedingHorizonILQR(Controller):
     """MPC: receding-horizon iLQR on the nominal model (module docstring).
 
-    Build with :meth:`from_solution`. Call it every ``dt_s = 1 / rate_hz`` seconds: each call
-    advances the window by one step (the tick counter, not ``t``, sets the time to go, so a
-    late call does not skip steps of the plan).
+    Build with :meth:`from_solution`. Call it every ``dt_s = 1 / rate_hz`` seconds at
+    ``t = k dt_s``: the window starts at step ``k = round(t / dt_s)`` (never before the tick
+    after the last call's), so a real-time loop that had to skip ticks skips their steps of
+    the plan instead of falling behind the clock.
 
     Attributes:
         ocp: the window problem (:func:`window_problem`).
@@ -358,17 +359,19 @@ class RecedingHorizonILQR(Controller):
         return jax.lax.scan(step, x, pending_pa)[0] if self.delay_steps else x
 
     def __call__(self, t, x, cstate: MPCState):
-        k = cstate.tick
+        # the clock sets the step: a loop that skipped ticks (late) skips their plan steps
+        k = jnp.maximum(cstate.tick, jnp.round(t / self.dt_s).astype(cstate.tick.dtype))
         d = self.delay_steps
         valves, arm, window = cstate.valves, self.plant.arm, self.ocp
         if self.adaptation is not None:
             valves = self.adaptation.update(valves, x)
             arm = self.adaptation.adapted(arm, valves)
             window = eqx.tree_at(lambda o: o.dynamics.step.continuous.arm, window, arm)
-        # warm start: the last plan shifted by one step, its tail from the nominal plan
-        shifted = jnp.concatenate([cstate.us[1:],
-                                   self._plan_at(k + d + self.ocp.N - 1)[None]])
-        warm = jnp.where(k == 0, cstate.us, shifted)
+        # warm start: the last plan shifted by the steps since it (1 unless ticks were
+        # skipped; 0 on the first call), its tail from the nominal plan
+        j = jnp.arange(self.ocp.N) + k - jnp.maximum(cstate.tick - 1, 0)
+        warm = jnp.where((j < self.ocp.N)[:, None], cstate.us[jnp.clip(j, 0, self.ocp.N - 1)],
+                         self._plan_at(k + d + jnp.arange(self.ocp.N)))
         c = jnp.asarray(self.total_steps, dtype=x.dtype) - k - d
         x_plan = self._predict(arm, x, cstate.pending_pa)
         ocp = eqx.tree_at(lambda o: o.x0, window, jnp.concatenate([x_plan, c[None]]))

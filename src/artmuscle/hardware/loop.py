@@ -20,6 +20,12 @@ Deadline accounting: the period statistics are those of the tick start times; a 
 command leaves after ``t0 + (k+1) P`` is a missed deadline, and a tick skipped because the loop
 fell a whole period behind counts as one too. Ctrl-C, SIGTERM, SIGHUP, SIGQUIT and any error
 leave the loop through a ``finally`` that sends the safe command and finishes the log.
+Lockstep (``LoopConfig.lockstep``, ``run --lockstep``) [a test mode]: a tick starts when a
+fresh frame has arrived instead of at ``t0 + k P`` (the first on the initialisation reply),
+never skips, and always sends the controller's command (a tick over budget is only counted);
+with a lockstep module (:mod:`~artmuscle.hardware.module_sim`) the run is the simulation's
+closed loop whatever the load. ``missed_deadlines`` then counts ticks whose own work took
+longer than a period; no fresh frame within ``init_timeout_s`` ends the run (``no_feedback``).
 Real-time scheduling (``SCHED_FIFO``) and CPU pinning are tried when asked and reported,
 never required. A run that never received a frame after the initialisation reply, or that
 a module fault stopped, reports ``ok: false``.
@@ -64,6 +70,8 @@ from artmuscle.io.trajectory import LogStream, is_complete_log, log_columns
 from artmuscle.model.arm import Arm
 from artmuscle.units import PA_PER_BAR
 
+#: The warm-up also runs the controller at this time, s (past any settle or task).
+WARM_UP_LATE_S = 1e3
 #: The largest pressure a command word encodes (65535 = 5 bar), Pa.
 WORD_MAX_PA = float(pressure_from_word(WORD_MAX))
 __all__ = ["LIMIT_ACTIONS", "LimitAction", "LoopConfig", "LoopLog", "LoopReport",
@@ -96,6 +104,7 @@ class LoopConfig:
         tick_budget_ms: with a fallback controller, a tick whose command is not ready this
             long after the tick started sends the fallback's command instead (and is
             counted, ``ticks_over_budget``), ms (default 0.8 periods).
+        lockstep: tick on each fresh frame, never skip, never fall back (module docstring).
     """
 
     period_ms: int = 1
@@ -115,6 +124,7 @@ class LoopConfig:
     ride_through: tuple[str, ...] = ()
     log_flush_s: float = 1.0
     tick_budget_ms: float | None = None
+    lockstep: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.period_ms, bool) or not isinstance(self.period_ms, int):
@@ -303,11 +313,13 @@ def compile_controller(controller: Controller, arm: Arm):
 
 def _warm_up(init, step, arm: Arm) -> None:
     """Compile ``init`` and ``step`` for the controller state as ``init`` makes it and as a
-    step returns it."""
+    step returns it, and run it at ``t = 0`` and late (a controller that branches on time,
+    e.g. a settle before a task, has run both branches once: the first run of a branch
+    costs tens of ms, a watchdog trip in a 5 ms loop)."""
     x = np.zeros(arm.nx)
     cs = init(x)
-    for _ in range(2):
-        u, cs = step(np.float64(0.0), x, cs)
+    for t in (0.0, 0.0, WARM_UP_LATE_S):
+        u, cs = step(np.float64(t), x, cs)
         jax.block_until_ready(u)
 
 
@@ -350,6 +362,11 @@ def _decide(run: _Run, step_fn, cs, t_s: float, x: np.ndarray, start: float):
     controller's time (call to result) is recorded for ``mean_tick_ms``/``p99_tick_ms``."""
     t_call = time.perf_counter()
     u, cs = step_fn(np.float64(t_s), x, cs)
+    if run.fallback is not None and run.cfg.lockstep:
+        jax.block_until_ready(u)
+        run.tick_s.append(time.perf_counter() - t_call)
+        run.over_budget += int(time.perf_counter() > start + run.cfg.budget_s)
+        return u, cs
     if run.fallback is not None:
         deadline = start + run.cfg.budget_s
         while not u.is_ready() and time.perf_counter() < deadline:
@@ -378,6 +395,11 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
     k = 0
     fresh_since_tick = True  # the initialisation reply
     while k < n_ticks:
+        if cfg.lockstep:
+            if not (fresh_since_tick or _await_frame(driver, fb, cfg.init_timeout_s)):
+                run.stop_reason = "no_feedback"
+                return
+            fresh_since_tick, t0 = True, time.perf_counter() - k * period_s
         target = t0 + k * period_s
         while (left := target - time.perf_counter()) > 0:
             # sleep until spin_s before the tick, then busy-poll (no late wake-up)
@@ -409,6 +431,15 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
         if out.stop:
             run.stop_reason = "module_fault"
             return
+
+
+def _await_frame(driver: ModuleDriver, fb: FeedbackTracker, timeout_s: float) -> bool:
+    """Lockstep: poll until a fresh frame is accepted (True) or ``timeout_s`` passes."""
+    t_end = time.perf_counter() + timeout_s
+    while (left := t_end - time.perf_counter()) > 0:
+        if driver.wait(left) and fb.ingest(driver.poll()):
+            return True
+    return False
 
 
 def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,

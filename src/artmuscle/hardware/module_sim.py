@@ -10,6 +10,13 @@ Physics runs in real time: the arm is advanced by fixed RK4 steps of ``internal_
 (default 1 ms) up to the wall clock whenever a frame is due or a command arrives, so the
 command is a true zero-order hold. The stepping function is jitted once per module.
 
+Lockstep (``lockstep=True``, ``device serve --lockstep``) [a test mode, not the lab's module]:
+the physics follows the host's commands instead of the wall clock. The initialisation reply
+is frame 0 (the state at ``t = 0``); each ``11`` command is held for exactly one period of the
+host's request and the frame of the state at the end of it is sent at once (label ``k
+period_ms``). A loaded machine then changes no sample: the closed loop is the simulation's
+(measure at the tick, zero-order hold for one period), whatever the scheduling.
+
 Sensors [choice, configurable]: potentiometer ``V = volts_at_zero + volts_per_rad q``
 (default ``2.5 + q``, saturated at +-10 V), encoder ``counts = round(counts_per_rad (q - q_ref))``
 with ``q_ref`` the angle at the last counter enable (0 initially); ``22`` with 1 resets and
@@ -143,6 +150,7 @@ class SimulatedModule:
         host_timeout_s: vent and forget the host after this long without a datagram from
             it, s (default: :data:`HOST_TIMEOUT_PERIODS` periods of the host's request, at
             least :data:`HOST_TIMEOUT_MIN_S`).
+        lockstep: one period of physics and one frame per command (module docstring).
 
     Use :meth:`start` / :meth:`stop` (a background thread) or :meth:`serve_forever`.
     """
@@ -152,7 +160,8 @@ class SimulatedModule:
                  faults: Faults | None = None, byte_order: proto.ByteOrder = "little",
                  internal_dt_s: float = 1e-3, x0: np.ndarray | None = None,
                  max_catch_up_s: float = 0.5, host_timeout_s: float | None = None,
-                 plant: Plant | None = None, sensor_seed: int = 0) -> None:
+                 plant: Plant | None = None, sensor_seed: int = 0,
+                 lockstep: bool = False) -> None:
         check_range("--port", port, 0, 65535)
         if host_timeout_s is not None:
             check_range("--host-timeout-s", host_timeout_s, 0.0, 3600.0, low_open=True,
@@ -169,6 +178,7 @@ class SimulatedModule:
         self.faults = faults or Faults()
         self.byte_order = byte_order
         self.dt_s = float(internal_dt_s)
+        self.lockstep = bool(lockstep)
         self.max_catch_up_steps = max(1, int(max_catch_up_s / self.dt_s))
         n = arm.n_joints
         self._v0 = np.broadcast_to(np.asarray(self.sensors.volts_at_zero, float), (n,)).copy()
@@ -272,7 +282,7 @@ class SimulatedModule:
             if t_end is not None and now >= t_end:
                 return
             wake = now + 0.05
-            if self._init is not None:
+            if self._init is not None and not self.lockstep:
                 wake = min(wake, self._next_frame_time())
             if self._queue:
                 wake = min(wake, self._queue[0][0])
@@ -289,7 +299,7 @@ class SimulatedModule:
                 self._receive_all()
             now = time.perf_counter()
             self._check_host_silence(now)
-            if self._init is not None and now >= self._next_frame_time():
+            if self._init is not None and not self.lockstep and now >= self._next_frame_time():
                 self._emit_frames(now)
             self._flush_queue(time.perf_counter())
 
@@ -376,6 +386,8 @@ class SimulatedModule:
             self._frame_k = 0
             self._queue.clear()
             self.stats.inits += 1
+            if self.lockstep:
+                self._emit_frames(self._t_init)  # frame 0: the reply
         elif isinstance(msg, proto.PressureWords):
             self._catch_up(time.perf_counter())
             words = np.asarray(msg.words, dtype=float)
@@ -384,6 +396,9 @@ class SimulatedModule:
                 self._pdes = pdes
             self.stats.commands += 1
             self.stats.last_words = msg.words
+            if self.lockstep and self._init is not None:
+                self._step_period()
+                self._emit_frames(time.perf_counter())
         elif isinstance(msg, proto.CounterReset):
             if msg.value == 1:
                 self._counters_held = True
@@ -393,8 +408,19 @@ class SimulatedModule:
         elif isinstance(msg, proto.DigitalOutput):
             self.digital_output = msg.value
 
+    def _step_period(self) -> None:
+        """Lockstep: advance the physics one period of the host's request (held command)."""
+        assert self._init is not None
+        n = max(1, round(self._init.period_ms * 1e-3 / self.dt_s))
+        x = self._advance(self._x, self._pdes, np.int32(n))
+        with self._lock:
+            self._x = x
+
     def _catch_up(self, now: float) -> None:
-        """Advance the physics to wall-clock time ``now`` with the held command."""
+        """Advance the physics to wall-clock time ``now`` with the held command (real time
+        only: in lockstep the commands advance it)."""
+        if self.lockstep:
+            return
         target = int((now - self._t_clock0) / self.dt_s)
         n = target - self._steps_done
         if n <= 0:
@@ -416,8 +442,9 @@ class SimulatedModule:
         assert self._init is not None and self._dest is not None
         init = self._init
         period_s = init.period_ms * 1e-3
-        # frame index due now (skip frames if the process fell behind)
-        self._frame_k = max(self._frame_k, int((now - self._t_init) / period_s))
+        # frame index due now (skip frames if the process fell behind; lockstep: the next)
+        if not self.lockstep:
+            self._frame_k = max(self._frame_k, int((now - self._t_init) / period_s))
         label = (self._frame_k * init.period_ms) % (proto.LABEL_MAX + 1)
         self._frame_k += 1
         self._catch_up(now)
