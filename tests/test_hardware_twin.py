@@ -151,3 +151,46 @@ def test_bad_plant_exits_2() -> None:
                                    "0", "--duration-s", "0.1"])
     assert res.exit_code == 2
     assert "--plant" in res.output and "severe" in res.output
+
+
+@pytest.mark.slow(minutes=2)
+def test_mpc_throw_over_udp_in_lockstep_matches_the_simulation(arm) -> None:
+    """Issue 18, short version: ``mpc:throw`` (1 s task) through the protocol on the twin
+    (``mismatch:nominal``, seed 3), module and loop in lockstep (the load of the machine then
+    changes nothing), throws within 10 % of the same MPC in the pure simulation of the same
+    plant sample; the loop's deadline statistics are reported. Before the fixes (plan steps
+    by the tick counter, no settle, pressures as sent) the full throw went 0.15 m for 1.82 m.
+    Measured: 1.625 m over UDP, 1.723 m simulated (-5.7 %). The elbow swings 0.35 deg past
+    its lower limit in the simulation too: the guard vents the antagonist (vent-agonist)
+    rather than every muscle.
+    """
+    import equinox as eqx
+    import jax
+
+    from artmuscle.hardware.plans import build_task_plan, task_metric
+    from artmuscle.robustness import mismatch as mm
+    from artmuscle.tasks.registry import definition
+
+    plan = build_task_plan("mpc:throw", arm, period_ms=5, horizon_s=0.1, task_horizon_s=1.0,
+                           settle_s=0.5, max_iter=60)
+    plant, dt = parse_plant("mismatch:nominal", arm, 3)
+    with SimulatedModule(arm, "127.0.0.1", 0, plant=plant, internal_dt_s=dt, sensor_seed=3,
+                         lockstep=True) as mod:
+        cfg = LoopConfig(period_ms=5, duration_s=plan.duration_s, lockstep=True,
+                         slew_rate_bar_s=plan.slew_bar_s(), limit_action="vent-agonist")
+        with ModuleDriver(mod.address, adc_channels=arm.n_joints, counters=arm.n_joints,
+                          error_words=1, period_ms=5, n_muscles=arm.n_muscles) as drv:
+            report, trace = run_loop(drv, arm, plan.controller, cfg, fallback=plan.fallback)
+    udp = task_metric(plan.task, trace.q_rad, trace.dq_rad_s, trace.pdes_pa)
+    one = jax.tree.map(lambda a: a[0] if eqx.is_array(a) else a,
+                       mm.sample_plants(arm, mm.PRESETS["nominal"], 1, 3))
+    n_task = round(1.0 / 0.005)
+    sim_run = mm.closed_loop(one, plan.controller.inner, plan.task.ocp.x0, 0.005, n_task,
+                             jax.random.PRNGKey(3))
+    sim = float(definition("throw").metric_of(plan.task, sim_run.xs[-1]))
+    assert report.ok and report.ticks == round(plan.duration_s / 0.005)
+    assert set(report.safety_events_by_kind) <= {"joint_limit"}, report.safety_events_by_kind
+    assert report.missed_deadlines >= 0 and report.ticks_over_budget >= 0
+    assert report.mean_tick_ms > 0 and report.p99_tick_ms >= report.mean_tick_ms
+    assert sim > 0.3, sim  # a real throw, not two zeros agreeing
+    assert abs(udp / sim - 1.0) < 0.10, (udp, sim)

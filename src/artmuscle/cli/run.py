@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import typer
@@ -101,8 +100,8 @@ def run(
                                    task_horizon_s=task_horizon_s, settle_s=settle_s)
         run_s = duration_s if duration_s is not None else (
             plan.duration_s if plan is not None else 10.0)
-        slew = slew_bar_s if slew_bar_s is not None else max(
-            100.0, math.ceil(plan.plan_slew_bar_s) if plan is not None else 0.0)
+        slew = slew_bar_s if slew_bar_s is not None else (
+            plan.slew_bar_s() if plan is not None else 100.0)
         cfg = LoopConfig(period_ms=period_ms, duration_s=run_s, tick_budget_ms=tick_budget_ms,
                          slew_rate_bar_s=slew, limit_action=limit_action,  # type: ignore[arg-type]
                          realtime=realtime, cpu=cpu, init_timeout_s=init_timeout_s,

@@ -26,6 +26,7 @@ This module is not imported by the loop itself (the loop stays free of planning 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -119,6 +120,12 @@ class TaskPlan:
     solve_s: float
     settle_s: float = 0.0
     plan_slew_bar_s: float = 0.0
+
+
+    def slew_bar_s(self, default_bar_s: float = 100.0) -> float:
+        """The loop's slew limit for this plan: ``default_bar_s``, raised to the plan's own
+        fastest step (whole bar/s) so that the plan is sent as solved, bar/s."""
+        return max(float(default_bar_s), float(math.ceil(self.plan_slew_bar_s)))
 
 
 def is_task_spec(spec: str) -> bool:
