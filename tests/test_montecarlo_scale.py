@@ -103,3 +103,51 @@ def test_local_processes_give_the_same_samples(planned, one_batch):
     res = _run(planned, chunk_size=CHUNK, workers=2)
     assert res.extra["chunks_computed"] == SAMPLES // CHUNK
     np.testing.assert_allclose(res.xs, one_batch.xs, rtol=1e-9, atol=1e-12)
+
+
+KILLED_RUN = """
+import os, signal, sys
+from types import SimpleNamespace
+import artmuscle
+artmuscle.setup()
+from artmuscle.config import load_robot
+from artmuscle.control.mpc import OpenLoopReplay
+from artmuscle.robustness import mismatch as mm
+from artmuscle.robustness import montecarlo as mc
+from artmuscle.tasks import make_task
+
+task = make_task("reach", load_robot("thesis_arm_2dof"), horizon_s=0.2)
+plan = SimpleNamespace(xs=task.ocp.rollout(task.us0), us=task.us0)
+
+def progress(done, total):
+    print(f"chunk {done}/{total}", flush=True)
+    if done == total // 2:
+        os.kill(os.getpid(), signal.SIGKILL)  # killed half-way: no cleanup of any kind
+
+mc.run_monte_carlo(task, plan, OpenLoopReplay.from_solution(task, plan), "open-loop",
+                   mm.PRESETS["nominal"], %d, 3, chunk_size=%d, out_dir=sys.argv[1],
+                   progress=progress)
+"""
+
+
+@pytest.mark.slow(minutes=1)
+def test_resume_after_a_sigkill_half_way(planned, one_batch, tmp_path):
+    """A real kill: a child process running the chunked Monte-Carlo is SIGKILLed after half
+    of its chunks; the rerun here loads those, computes only the rest, and gives the same
+    samples as one uninterrupted batch."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    child = subprocess.run([sys.executable, "-c", KILLED_RUN % (SAMPLES, CHUNK // 2),
+                            str(tmp_path)], capture_output=True, text=True, env=env,
+                           timeout=300)
+    assert child.returncode == -signal.SIGKILL, child.stderr[-2000:]
+    assert child.stdout.split() == ["chunk", "1/4", "chunk", "2/4"]
+    assert len(list(tmp_path.glob("*.npz"))) == 2
+    res = _run(planned, chunk_size=CHUNK // 2, out_dir=tmp_path)
+    assert res.extra["chunks_reused"] == 2 and res.extra["chunks_computed"] == 2
+    np.testing.assert_allclose(res.metrics, one_batch.metrics, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(res.xs, one_batch.xs, rtol=1e-9, atol=1e-12)
