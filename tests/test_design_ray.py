@@ -17,7 +17,7 @@ from artmuscle.design import PointResult, parse_spec, run_sweep  # noqa: E402
 
 artmuscle.setup()
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.slow(minutes=2)
 
 SPEC = """
 robot = "thesis_arm_2dof"
@@ -76,3 +76,28 @@ def test_a_crashed_ray_worker_loses_only_its_point(tmp_path, local_ray):
     assert len(bad) == 2 and all(r["elbow.pulley_radius_m"] == 0.018 for r in bad)
     assert all("ray task failed" in r["error"] for r in bad)
     assert res.best["metric"] == 22.0
+
+
+def test_monte_carlo_on_ray_gives_the_local_samples(local_ray):
+    """The chunked Monte-Carlo (``--ray-address local``) on the same Ray instance: each
+    chunk a Ray task, float64 kept, the samples those of one local batch."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from artmuscle.config import load_robot
+    from artmuscle.control.mpc import OpenLoopReplay
+    from artmuscle.robustness import mismatch as mm
+    from artmuscle.robustness import montecarlo as mc
+    from artmuscle.tasks import make_task
+
+    task = make_task("reach", load_robot("thesis_arm_2dof"), horizon_s=0.2)
+    plan = SimpleNamespace(xs=task.ocp.rollout(task.us0), us=task.us0)
+    ctrl = OpenLoopReplay.from_solution(task, plan)
+    args = (task, plan, ctrl, "open-loop", mm.PRESETS["nominal"], 8, 3)
+    local = mc.run_monte_carlo(*args)
+    remote = mc.run_monte_carlo(*args, chunk_size=4, workers=2, ray_address="local")
+    assert remote.extra["chunks_computed"] == 2
+    assert remote.xs.dtype == np.float64 and np.ptp(remote.metrics) > 1e-4
+    np.testing.assert_allclose(remote.metrics, local.metrics, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(remote.xs, local.xs, rtol=1e-9, atol=1e-12)
