@@ -171,3 +171,21 @@ def test_device_serve_bad_input_exits_2(args: list[str], flag: str) -> None:
     r = runner.invoke(app, ["device", "serve", *args, "--duration-s", "0.1"])
     assert r.exit_code == 2, r.output
     assert flag in r.output
+
+
+def test_device_serve_an_identified_robot_file(tmp_path) -> None:
+    """``device serve --robot FILE`` serves a robot TOML (what ``identify`` writes); a
+    missing file exits 2 naming the flag."""
+    from importlib.resources import files
+
+    toml = tmp_path / "robot.toml"
+    text = (files("artmuscle.config") / "thesis_arm_2dof.toml").read_text()
+    toml.write_text(text.replace('name = "thesis_arm_2dof"', 'name = "fitted_arm"', 1))
+    r = runner.invoke(app, ["device", "serve", "--robot", str(toml), "--plant",
+                            "mismatch:nominal", "--port", "0", "--duration-s", "0.2", "--json"])
+    assert r.exit_code == 0, r.output
+    doc = last_json(r.stdout)
+    assert doc["robot"] == "fitted_arm" and doc["plant"] == "mismatch:nominal"
+    r = runner.invoke(app, ["device", "serve", "--robot", str(tmp_path / "none.toml"),
+                            "--port", "0", "--duration-s", "0.2"])
+    assert r.exit_code == 2 and "--robot" in r.output
