@@ -63,7 +63,7 @@ def simulate(horizon_s: float, seed: int):
     plan = build_task_plan("mpc:throw", arm, period_ms=5, horizon_s=horizon_s)
     one = jax.tree.map(lambda a: a[0] if eqx.is_array(a) else a,
                        mm.sample_plants(arm, mm.PRESETS["nominal"], 1, seed))
-    n = int(round(float(plan.task.ocp.N * plan.task.ocp.dt_s) / 0.005))
+    n = round(float(plan.task.ocp.N * plan.task.ocp.dt_s) / 0.005)
     key = jax.random.split(jax.random.PRNGKey(seed + 7919), 1)[0]  # the study's sample key
     run = mm.closed_loop(one, plan.controller.inner, plan.task.ocp.x0, 0.005, n, key)
     xs = np.asarray(run.xs)

@@ -194,3 +194,60 @@ def test_mpc_throw_over_udp_in_lockstep_matches_the_simulation(arm) -> None:
     assert report.mean_tick_ms > 0 and report.p99_tick_ms >= report.mean_tick_ms
     assert sim > 0.3, sim  # a real throw, not two zeros agreeing
     assert abs(udp / sim - 1.0) < 0.10, (udp, sim)
+
+
+@pytest.fixture(scope="module")
+def short_reach(arm):
+    """A 0.2 s reach and the rollout of its guess as the plan (no solve)."""
+    from types import SimpleNamespace
+
+    from artmuscle.tasks import make_task
+
+    task = make_task("reach", arm, horizon_s=0.2)
+    return task, SimpleNamespace(xs=task.ocp.rollout(task.us0), us=task.us0)
+
+
+def test_mpc_steps_by_the_clock_when_the_loop_skips_ticks(short_reach) -> None:
+    """A loop that skipped ticks calls the MPC at a later ``t``: its window jumps to
+    ``round(t / dt)`` (before, it counted its own calls and fell behind the clock)."""
+    from artmuscle.control.mpc import RecedingHorizonILQR
+
+    task, plan = short_reach
+    mpc = RecedingHorizonILQR.from_solution(task, plan, horizon_s=0.05, rate_hz=100.0)
+    x0 = task.ocp.x0
+    _, cs = mpc(0.0, x0, mpc.init(x0))
+    assert int(cs.tick) == 1
+    _, cs = mpc(0.01, x0, cs)
+    assert int(cs.tick) == 2
+    _, late = mpc(0.07, x0, cs)  # five ticks skipped
+    assert int(late.tick) == 8
+
+
+def test_on_the_arm_settles_then_runs_the_task_with_modelled_pressures(short_reach) -> None:
+    """:class:`OnTheArm`: during the settle the task's start pressures go out and the task's
+    controller does not tick; after it the task's time starts at 0; the pressures handed on
+    are the nominal valve's response to what was sent, not the command itself."""
+    import jax.numpy as jnp
+
+    from artmuscle.control.mpc import OpenLoopReplay
+    from artmuscle.hardware.plans import OnTheArm
+
+    task, plan = short_reach
+    n = task.arm.n_joints
+    inner = OpenLoopReplay.from_solution(task, plan)
+    p0 = task.ocp.x0[2 * n:4 * n]
+    wrap = OnTheArm(inner, task.arm, jnp.asarray(p0), 0.05, 0.01)
+    x = jnp.concatenate([task.ocp.x0[:2 * n], jnp.zeros(4 * n)])  # vented, nothing sent
+    cs = wrap.init(x)
+    u, cs = wrap(0.0, x, cs)
+    np.testing.assert_allclose(u, p0)
+    sent = x.at[2 * n:4 * n].set(u)
+    for k in range(1, 5):
+        u, cs = wrap(0.01 * k, sent, cs)
+        np.testing.assert_allclose(u, p0)
+    p_hat = np.asarray(cs.x_hat[2 * n:4 * n])
+    assert np.all(p_hat > 0.05 * np.asarray(p0)) and np.all(p_hat < np.asarray(p0))
+    u, cs = wrap(0.05, sent, cs)  # task time 0: the plan's first command
+    np.testing.assert_allclose(u, inner(0.0, x, inner.init(x))[0])
+    u, cs = wrap(0.09, sent, cs)
+    np.testing.assert_allclose(u, inner(0.04, x, inner.init(x))[0])
