@@ -189,3 +189,22 @@ def test_device_serve_an_identified_robot_file(tmp_path) -> None:
     r = runner.invoke(app, ["device", "serve", "--robot", str(tmp_path / "none.toml"),
                             "--port", "0", "--duration-s", "0.2"])
     assert r.exit_code == 2 and "--robot" in r.output
+
+
+def test_run_lockstep_against_a_lockstep_module() -> None:
+    """``run --lockstep`` on a lockstep module: every tick answered by one period of physics
+    and one frame, none skipped, none late; the module stepped once per command."""
+    arm = load_robot("thesis_arm_2dof")
+    with SimulatedModule(arm, "127.0.0.1", 0, lockstep=True) as mod:
+        r = runner.invoke(app, ["run", "--device", device_of(mod), "--controller", "hold",
+                                "--period-ms", "5", "--duration-s", "0.2", "--lockstep",
+                                "--json"])
+        time.sleep(0.05)
+        commands, frames = mod.stats.commands, mod.stats.frames_sent
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["ticks"] == 40 and doc["late_frames"] == 0 and doc["ok"]
+    # tick 0 decides on the initialisation reply, each later tick on the answer to the
+    # command before it (the answer to the last arrives after the loop)
+    assert doc["frames_received"] == 39
+    assert commands == 40 + 3 and frames == commands + 1  # + the safe command, sent 3 times
