@@ -113,6 +113,8 @@ def test_only_loopback_hosts_pass_without_a_warning() -> None:
     (["--device", "127.0.0.1:5005", "--log", "/no/such/dir/log.csv"], "--log"),
     (["--device", "127.0.0.1:5005", "--spin-us", "-1"], "--spin-us"),
     (["--device", "127.0.0.1:5005", "--ride-through", "smoke"], "--ride-through"),
+    (["--device", "127.0.0.1:5005", "--controller", "mpc:throw", "--settle-s", "-1"],
+     "--settle-s"),
 ])
 def test_run_bad_input_exits_2(args: list[str], flag: str) -> None:
     r = runner.invoke(app, ["run", *args, "--json"])
@@ -173,6 +175,7 @@ def test_device_serve_bad_input_exits_2(args: list[str], flag: str) -> None:
     assert flag in r.output
 
 
+@pytest.mark.slow(minutes=0.5)
 def test_device_serve_an_identified_robot_file(tmp_path) -> None:
     """``device serve --robot FILE`` serves a robot TOML (what ``identify`` writes); a
     missing file exits 2 naming the flag."""

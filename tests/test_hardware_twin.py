@@ -207,6 +207,7 @@ def short_reach(arm):
     return task, SimpleNamespace(xs=task.ocp.rollout(task.us0), us=task.us0)
 
 
+@pytest.mark.slow(minutes=0.5)
 def test_mpc_steps_by_the_clock_when_the_loop_skips_ticks(short_reach) -> None:
     """A loop that skipped ticks calls the MPC at a later ``t``: its window jumps to
     ``round(t / dt)`` (before, it counted its own calls and fell behind the clock)."""
