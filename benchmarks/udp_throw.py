@@ -8,7 +8,7 @@ distances, their ratio, the loop's deadline statistics) and writes the overlay o
 angles and the hand speed against the task's time.
 
     python benchmarks/udp_throw.py [--lockstep] [--horizon-s 0.1] [--seed 3]
-        [--out docs/figures/udp_throw.png] [-- EXTRA RUN FLAGS]
+        [--host-timeout-s T] [--out docs/figures/udp_throw.png] [-- EXTRA RUN FLAGS]
 """
 
 from __future__ import annotations
@@ -26,10 +26,13 @@ from pathlib import Path
 import numpy as np
 
 
-def serve(seed: int, lockstep: bool) -> tuple[subprocess.Popen, int]:
+def serve(seed: int, lockstep: bool, host_timeout_s: float | None
+          ) -> tuple[subprocess.Popen, int]:
     """The simulated module in a child process; returns it and its port."""
     cmd = [sys.executable, "-m", "artmuscle", "device", "serve", "--plant", "mismatch:nominal",
            "--seed", str(seed), "--port", "0", "--duration-s", "900"]
+    if host_timeout_s is not None:
+        cmd += ["--host-timeout-s", str(host_timeout_s)]
     server = subprocess.Popen(cmd + (["--lockstep"] if lockstep else []),
                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
                               env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
@@ -107,10 +110,12 @@ def main() -> None:
     ap.add_argument("--lockstep", action="store_true")
     ap.add_argument("--horizon-s", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--host-timeout-s", type=float, default=None,
+                    help="the module's host-silence timeout (device serve's default: 50 ms)")
     ap.add_argument("--out", type=Path, default=Path("udp_throw.png"))
     ap.add_argument("extra", nargs="*", help="more flags for artmuscle run (after --)")
     a = ap.parse_args()
-    server, port = serve(a.seed, a.lockstep)
+    server, port = serve(a.seed, a.lockstep, a.host_timeout_s)
     with tempfile.TemporaryDirectory() as tmp:
         log_path = Path(tmp) / "throw.csv"
         try:
