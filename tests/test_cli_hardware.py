@@ -113,6 +113,8 @@ def test_only_loopback_hosts_pass_without_a_warning() -> None:
     (["--device", "127.0.0.1:5005", "--log", "/no/such/dir/log.csv"], "--log"),
     (["--device", "127.0.0.1:5005", "--spin-us", "-1"], "--spin-us"),
     (["--device", "127.0.0.1:5005", "--ride-through", "smoke"], "--ride-through"),
+    (["--device", "127.0.0.1:5005", "--controller", "mpc:throw", "--settle-s", "-1"],
+     "--settle-s"),
 ])
 def test_run_bad_input_exits_2(args: list[str], flag: str) -> None:
     r = runner.invoke(app, ["run", *args, "--json"])
@@ -171,3 +173,41 @@ def test_device_serve_bad_input_exits_2(args: list[str], flag: str) -> None:
     r = runner.invoke(app, ["device", "serve", *args, "--duration-s", "0.1"])
     assert r.exit_code == 2, r.output
     assert flag in r.output
+
+
+@pytest.mark.slow(minutes=0.5)
+def test_device_serve_an_identified_robot_file(tmp_path) -> None:
+    """``device serve --robot FILE`` serves a robot TOML (what ``identify`` writes); a
+    missing file exits 2 naming the flag."""
+    from importlib.resources import files
+
+    toml = tmp_path / "robot.toml"
+    text = (files("artmuscle.config") / "thesis_arm_2dof.toml").read_text()
+    toml.write_text(text.replace('name = "thesis_arm_2dof"', 'name = "fitted_arm"', 1))
+    r = runner.invoke(app, ["device", "serve", "--robot", str(toml), "--plant",
+                            "mismatch:nominal", "--port", "0", "--duration-s", "0.2", "--json"])
+    assert r.exit_code == 0, r.output
+    doc = last_json(r.stdout)
+    assert doc["robot"] == "fitted_arm" and doc["plant"] == "mismatch:nominal"
+    r = runner.invoke(app, ["device", "serve", "--robot", str(tmp_path / "none.toml"),
+                            "--port", "0", "--duration-s", "0.2"])
+    assert r.exit_code == 2 and "--robot" in r.output
+
+
+def test_run_lockstep_against_a_lockstep_module() -> None:
+    """``run --lockstep`` on a lockstep module: every tick answered by one period of physics
+    and one frame, none skipped, none late; the module stepped once per command."""
+    arm = load_robot("thesis_arm_2dof")
+    with SimulatedModule(arm, "127.0.0.1", 0, lockstep=True) as mod:
+        r = runner.invoke(app, ["run", "--device", device_of(mod), "--controller", "hold",
+                                "--period-ms", "5", "--duration-s", "0.2", "--lockstep",
+                                "--json"])
+        time.sleep(0.05)
+        commands, frames = mod.stats.commands, mod.stats.frames_sent
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["ticks"] == 40 and doc["late_frames"] == 0 and doc["ok"]
+    # tick 0 decides on the initialisation reply, each later tick on the answer to the
+    # command before it (the answer to the last arrives after the loop)
+    assert doc["frames_received"] == 39
+    assert commands == 40 + 3 and frames == commands + 1  # + the safe command, sent 3 times

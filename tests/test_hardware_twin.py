@@ -151,3 +151,104 @@ def test_bad_plant_exits_2() -> None:
                                    "0", "--duration-s", "0.1"])
     assert res.exit_code == 2
     assert "--plant" in res.output and "severe" in res.output
+
+
+@pytest.mark.slow(minutes=2)
+def test_mpc_throw_over_udp_in_lockstep_matches_the_simulation(arm) -> None:
+    """Issue 18, short version: ``mpc:throw`` (1 s task) through the protocol on the twin
+    (``mismatch:nominal``, seed 3), module and loop in lockstep (the load of the machine then
+    changes nothing), throws within 10 % of the same MPC in the pure simulation of the same
+    plant sample; the loop's deadline statistics are reported. Before the fixes (plan steps
+    by the tick counter, no settle, pressures as sent) the full throw went 0.15 m for 1.82 m.
+    Measured: 1.625 m over UDP, 1.723 m simulated (-5.7 %). The elbow swings 0.35 deg past
+    its lower limit in the simulation too: the guard vents the antagonist (vent-agonist)
+    rather than every muscle.
+    """
+    import equinox as eqx
+    import jax
+
+    from artmuscle.hardware.plans import build_task_plan, task_metric
+    from artmuscle.robustness import mismatch as mm
+    from artmuscle.tasks.registry import definition
+
+    plan = build_task_plan("mpc:throw", arm, period_ms=5, horizon_s=0.1, task_horizon_s=1.0,
+                           settle_s=0.5, max_iter=60)
+    plant, dt = parse_plant("mismatch:nominal", arm, 3)
+    with SimulatedModule(arm, "127.0.0.1", 0, plant=plant, internal_dt_s=dt, sensor_seed=3,
+                         lockstep=True) as mod:
+        cfg = LoopConfig(period_ms=5, duration_s=plan.duration_s, lockstep=True,
+                         slew_rate_bar_s=plan.slew_bar_s(), limit_action="vent-agonist")
+        with ModuleDriver(mod.address, adc_channels=arm.n_joints, counters=arm.n_joints,
+                          error_words=1, period_ms=5, n_muscles=arm.n_muscles) as drv:
+            report, trace = run_loop(drv, arm, plan.controller, cfg, fallback=plan.fallback)
+    udp = task_metric(plan.task, trace.q_rad, trace.dq_rad_s, trace.pdes_pa)
+    one = jax.tree.map(lambda a: a[0] if eqx.is_array(a) else a,
+                       mm.sample_plants(arm, mm.PRESETS["nominal"], 1, 3))
+    n_task = round(1.0 / 0.005)
+    sim_run = mm.closed_loop(one, plan.controller.inner, plan.task.ocp.x0, 0.005, n_task,
+                             jax.random.PRNGKey(3))
+    sim = float(definition("throw").metric_of(plan.task, sim_run.xs[-1]))
+    assert report.ok and report.ticks == round(plan.duration_s / 0.005)
+    assert set(report.safety_events_by_kind) <= {"joint_limit"}, report.safety_events_by_kind
+    assert report.missed_deadlines >= 0 and report.ticks_over_budget >= 0
+    assert report.mean_tick_ms > 0 and report.p99_tick_ms >= report.mean_tick_ms
+    assert sim > 0.3, sim  # a real throw, not two zeros agreeing
+    assert abs(udp / sim - 1.0) < 0.10, (udp, sim)
+
+
+@pytest.fixture(scope="module")
+def short_reach(arm):
+    """A 0.2 s reach and the rollout of its guess as the plan (no solve)."""
+    from types import SimpleNamespace
+
+    from artmuscle.tasks import make_task
+
+    task = make_task("reach", arm, horizon_s=0.2)
+    return task, SimpleNamespace(xs=task.ocp.rollout(task.us0), us=task.us0)
+
+
+@pytest.mark.slow(minutes=0.5)
+def test_mpc_steps_by_the_clock_when_the_loop_skips_ticks(short_reach) -> None:
+    """A loop that skipped ticks calls the MPC at a later ``t``: its window jumps to
+    ``round(t / dt)`` (before, it counted its own calls and fell behind the clock)."""
+    from artmuscle.control.mpc import RecedingHorizonILQR
+
+    task, plan = short_reach
+    mpc = RecedingHorizonILQR.from_solution(task, plan, horizon_s=0.05, rate_hz=100.0)
+    x0 = task.ocp.x0
+    _, cs = mpc(0.0, x0, mpc.init(x0))
+    assert int(cs.tick) == 1
+    _, cs = mpc(0.01, x0, cs)
+    assert int(cs.tick) == 2
+    _, late = mpc(0.07, x0, cs)  # five ticks skipped
+    assert int(late.tick) == 8
+
+
+def test_on_the_arm_settles_then_runs_the_task_with_modelled_pressures(short_reach) -> None:
+    """:class:`OnTheArm`: during the settle the task's start pressures go out and the task's
+    controller does not tick; after it the task's time starts at 0; the pressures handed on
+    are the nominal valve's response to what was sent, not the command itself."""
+    import jax.numpy as jnp
+
+    from artmuscle.control.mpc import OpenLoopReplay
+    from artmuscle.hardware.plans import OnTheArm
+
+    task, plan = short_reach
+    n = task.arm.n_joints
+    inner = OpenLoopReplay.from_solution(task, plan)
+    p0 = task.ocp.x0[2 * n:4 * n]
+    wrap = OnTheArm(inner, task.arm, jnp.asarray(p0), 0.05, 0.01)
+    x = jnp.concatenate([task.ocp.x0[:2 * n], jnp.zeros(4 * n)])  # vented, nothing sent
+    cs = wrap.init(x)
+    u, cs = wrap(0.0, x, cs)
+    np.testing.assert_allclose(u, p0)
+    sent = x.at[2 * n:4 * n].set(u)
+    for k in range(1, 5):
+        u, cs = wrap(0.01 * k, sent, cs)
+        np.testing.assert_allclose(u, p0)
+    p_hat = np.asarray(cs.x_hat[2 * n:4 * n])
+    assert np.all(p_hat > 0.05 * np.asarray(p0)) and np.all(p_hat < np.asarray(p0))
+    u, cs = wrap(0.05, sent, cs)  # task time 0: the plan's first command
+    np.testing.assert_allclose(u, inner(0.0, x, inner.init(x))[0])
+    u, cs = wrap(0.09, sent, cs)
+    np.testing.assert_allclose(u, inner(0.04, x, inner.init(x))[0])
