@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from artmuscle.report.claims import (
     statement_claim,
 )
 from artmuscle.report.experiments import ExperimentOutput
+
+if TYPE_CHECKING:
+    from artmuscle.tasks.run import TaskOutcome
 
 #: Valve slow-down that mimics the author's law's larger muscle volumes on thesis_arm_2dof
 #: (about 3.5x those of eq. 3.5 at eps0 = 0.1); the re-solve with fv / 3.5 tests it.
@@ -388,18 +392,40 @@ def _author_throw(b: Budget) -> dict:
             **_solver_data(out)}
 
 
+def _throw_animation(lim: TaskOutcome, d_lim: float, quick: bool) -> Any:
+    """The limited throw's animated figure (3-D where MuJoCo renders, else 2-D with the
+    ball's flight)."""
+    import jax
+
+    from artmuscle.model import chain as chain_mod
+    from artmuscle.report.animation import ballistic_path
+    from artmuscle.report.render3d import arm_animation
+
+    task = lim.task
+    pts = np.asarray(jax.vmap(lambda qq: chain_mod.forward_kinematics(task.arm.chain, qq))(
+        lim.solution.xs[:, :2]))
+    q_end, dq_end = lim.solution.xs[-1, :2], lim.solution.xs[-1, 2:4]
+    floor = -task.shoulder_height_m
+    flight = ballistic_path(np.asarray(task.arm.ee_position(q_end)),
+                            np.asarray(task.arm.ee_velocity(q_end, dq_end)), floor,
+                            g=-float(task.arm.chain.gravity_m_s2[2]))
+    xs_lim = np.asarray(lim.solution.xs)
+    gif = plots.from_file_writer("throw_animation", f"Animated throw with limits: "
+                                 f"{d_lim:.2f} m (MuJoCo's 3-D view where it renders, else "
+                                 f"the 2-D figure with the ball's flight).", arm_animation,
+                                 task.arm, np.asarray(lim.ts), xs_lim[:, :2], xs_lim[:, 4:8],
+                                 pts, suffix=".gif", ball_path=flight, floor_z=floor,
+                                 fps=10 if quick else 15, title=f"throw: {d_lim:.2f} m")
+    return gif
+
+
 def throw(quick: bool) -> ExperimentOutput:
     """Task 4: throw distance, Case I with sums 4 and 4 bar, with and without the eq.-4.11
     barrier on the thesis joint limits [-28.5, 114.6] deg (thesis_arm_2dof, floor 1.0 m), and
     limited on author_code_2dof over the author's 1.5 m floor; animated arm of the limited
     throw."""
-    import jax
-
     from artmuscle import tasks
-    from artmuscle.model import chain as chain_mod
-    from artmuscle.report.animation import ballistic_path
     from artmuscle.report.demo import count_swings
-    from artmuscle.report.render3d import arm_animation
     from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
@@ -447,21 +473,7 @@ def throw(quick: bool) -> ExperimentOutput:
                     float(swings), "reversals", lower=2.0,
                     why_not="the horizon is too short for a swing (quick mode)"),
     ]
-    task = lim.task
-    pts = np.asarray(jax.vmap(lambda qq: chain_mod.forward_kinematics(task.arm.chain, qq))(
-        lim.solution.xs[:, :2]))
-    q_end, dq_end = lim.solution.xs[-1, :2], lim.solution.xs[-1, 2:4]
-    floor = -task.shoulder_height_m
-    flight = ballistic_path(np.asarray(task.arm.ee_position(q_end)),
-                            np.asarray(task.arm.ee_velocity(q_end, dq_end)), floor,
-                            g=-float(task.arm.chain.gravity_m_s2[2]))
-    xs_lim = np.asarray(lim.solution.xs)
-    gif = plots.from_file_writer("throw_animation", f"Animated throw with limits: "
-                                 f"{d_lim:.2f} m (MuJoCo's 3-D view where it renders, else "
-                                 f"the 2-D figure with the ball's flight).", arm_animation,
-                                 task.arm, np.asarray(lim.ts), xs_lim[:, :2], xs_lim[:, 4:8],
-                                 pts, suffix=".gif", ball_path=flight, floor_z=floor,
-                                 fps=10 if quick else 15, title=f"throw: {d_lim:.2f} m")
+    gif = _throw_animation(lim, d_lim, quick)
     figs = [plots.compare_figure("throw_limits", [_run(free, "no limits"),
                                                   _run(lim, "with limits")], arm.joint_names,
                                  "Throw without (solid) and with (dashed) the joint-limit "
