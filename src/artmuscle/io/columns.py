@@ -4,17 +4,20 @@ Only the columns asked for are kept, each as one float64 array, so memory grows 
 ``rows x columns asked`` (8 bytes a cell), not with the file. A fast path parses the file with
 numpy's C reader (``np.loadtxt``, numpy >= 1.23); if any cell asked for is empty, non-numeric
 or non-finite, or the file has blank or ragged lines, a streaming ``csv`` pass reads it again
-and reports those cells exactly, by line (the header is line 1).
+and reports those cells exactly, by line (the header is line 1). A file whose name ends in
+``.gz`` is read through gzip.
 """
 
 from __future__ import annotations
 
 import csv
+import gzip
 import math
 import warnings
 from array import array
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -34,10 +37,19 @@ class Column:
     bad: list[int]
 
 
+def _open(path: Path, binary: bool = False) -> IO:
+    """The file opened for reading (text: UTF-8 with BOM, universal newlines off); a name
+    ending in ``.gz`` is decompressed on the fly (gzip)."""
+    if path.suffix == ".gz":
+        return gzip.open(path, "rb") if binary else gzip.open(
+            path, "rt", newline="", encoding="utf-8-sig")
+    return path.open("rb") if binary else path.open(newline="", encoding="utf-8-sig")
+
+
 def read_header(path: Path, label: str) -> list[str]:
     """The stripped header cells of a CSV file; InputError if unreadable."""
     try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
+        with _open(path) as fh:
             first = next(csv.reader(fh), None)
     except FileNotFoundError:
         raise InputError(f"log {label!r}: file not found") from None
@@ -52,7 +64,7 @@ def _count_data_lines(path: Path) -> int:
     """Lines after the header (a last line without a newline counts)."""
     n = 0
     last = b"\n"
-    with path.open("rb") as fh:
+    with _open(path, binary=True) as fh:
         while chunk := fh.read(_CHUNK):
             n += chunk.count(b"\n")
             last = chunk[-1:]
@@ -64,9 +76,10 @@ def _fast(path: Path, indices: list[int]) -> np.ndarray | None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "input contained no data": counted below
-            data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=indices, ndmin=2,
-                              comments=None, quotechar='"', encoding="utf-8-sig", dtype=float)
-    except (ValueError, UnicodeDecodeError):
+            with _open(path) as fh:
+                data = np.loadtxt(fh, delimiter=",", skiprows=1, usecols=indices, ndmin=2,
+                                  comments=None, quotechar='"', dtype=float)
+    except (ValueError, UnicodeDecodeError, OSError, EOFError):
         return None
     if data.shape[0] != _count_data_lines(path) or not np.all(np.isfinite(data)):
         return None
@@ -80,7 +93,7 @@ def _slow(path: Path, label: str, indices: list[int]) -> list[Column]:
     bad: list[list[int]] = [[] for _ in indices]
     nan = math.nan
     try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
+        with _open(path) as fh:
             reader = csv.reader(fh)
             next(reader, None)
             for i, row in enumerate(reader):
