@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -188,18 +188,18 @@ def moving_joints(names: tuple[str, ...], joints: list[str] | None, hold: dict[i
     return moving
 
 
-def warn_constant(logs: Sequence[MotionLog], moving: tuple[int, ...],
-                  names: tuple[str, ...]) -> None:
-    """Warn (stderr) of each log whose commands of the moving joints never change."""
+def check_commands_change(logs: Sequence[MotionLog], moving: tuple[int, ...],
+                          names: tuple[str, ...]) -> None:
+    """InputError for a training log whose commands of the moving joints never change: it
+    holds no response to fit (the valves, the delay, the inertia are all invisible)."""
     for log in logs:
         cols = [j for i in moving for j in (2 * i, 2 * i + 1)]
-        u = log.pdes_pa[:, cols]
+        u = np.nan_to_num(log.pdes_pa[:, cols])
         if np.all(np.ptp(u, axis=0) == 0.0):
-            err_console.print(
-                f"[yellow]warning:[/] log {log.label!r}: the commands of "
-                f"{', '.join(names[i] for i in moving)} are constant over the window used; "
-                f"it cannot tell the valve dynamics or the delay apart (see the "
-                f"identifiability report)", highlight=False)
+            raise InputError(
+                f"log {log.label!r}: the commands of {', '.join(names[i] for i in moving)} "
+                f"never change over the window used, so it holds no response to fit; give "
+                f"a window LOG@T0:T1 around a command step (or --holdout it to predict it)")
 
 
 @dataclass(frozen=True)
@@ -213,19 +213,58 @@ class LogReading:
     time_unit: str
     max_samples: int
     topic: str | None
+    _whole: dict = field(default_factory=dict, compare=False, repr=False)
 
     def read(self, arg: str) -> MotionLog:
-        """The log ``arg`` (``LOG`` or ``LOG@T0:T1``), resampled; a cut log is warned of."""
+        """The log ``arg`` (``LOG`` or ``LOG@T0:T1``), resampled; a cut log is warned of, a
+        window reaching outside the log is an InputError."""
         from artmuscle.io.logs import parse_log_argument, read_log
         from artmuscle.io.trajectory import is_complete_log
 
-        if not is_complete_log(parse_log_argument(arg).path):
+        src = parse_log_argument(arg)
+        if not is_complete_log(src.path):
             err_console.print(f"[bold yellow]warning:[/] log {arg}: cut (its summary does not "
                               f"mark it complete); using the rows it has",
                               highlight=False, soft_wrap=True)
-        return read_log(arg, self.n_joints, mapping=self.mapping, time_col=self.time_col,
-                        time_col_of=self.time_col_of, time_unit=self.time_unit,
-                        max_samples=self.max_samples, topic=self.topic)
+        log = read_log(arg, self.n_joints, mapping=self.mapping, time_col=self.time_col,
+                       time_col_of=self.time_col_of, time_unit=self.time_unit,
+                       max_samples=self.max_samples, topic=self.topic)
+        _check_window(log, src.t0_s, src.t1_s)
+        return log
+
+    def read_with_approach(self, arg: str) -> tuple[MotionLog, np.ndarray]:
+        """:meth:`read`, and the direction from which each joint came to the window's first
+        angle ``(n,)`` (read from the log before the window; 0 without one): where the braid
+        hysteresis states start (:func:`artmuscle.identify.model.approach_direction`)."""
+        from artmuscle.identify.model import approach_direction
+        from artmuscle.io.logs import parse_log_argument, read_log
+
+        log = self.read(arg)
+        src = parse_log_argument(arg)
+        if src.t0_s is None:
+            return log, np.zeros(self.n_joints)
+        key = str(src.path.resolve())
+        if key not in self._whole:
+            self._whole[key] = read_log(str(src.path), self.n_joints, mapping=self.mapping,
+                                        time_col=self.time_col, time_col_of=self.time_col_of,
+                                        time_unit=self.time_unit, max_samples=None,
+                                        topic=self.topic)
+        whole = self._whole[key]
+        return log, approach_direction(whole.t_s, whole.q_rad, float(log.t_s[0]))
+
+
+def _check_window(log: MotionLog, t0_s: float | None, t1_s: float | None) -> None:
+    """InputError when a window ``@T0:T1`` reaches beyond the log's samples (more than a
+    sample interval, at least 0.5 s): a window outside the log is a typo, not a shorter
+    fit."""
+    slack = max(1.5 * log.dt_s, 0.5)
+    first, last = float(log.t_s[0]), float(log.t_s[-1])
+    if t0_s is not None and t0_s < first - slack:
+        raise InputError(f"log {log.label!r}: the window starts at {t0_s:g} s, before the "
+                         f"log's first sample ({first:g} s); give T0 within the log")
+    if t1_s is not None and t1_s > last + slack:
+        raise InputError(f"log {log.label!r}: the window ends at {t1_s:g} s, after the log's "
+                         f"last sample ({last:g} s); give T1 within the log")
 
 
 def log_reading(arm: Arm, mapping: list[str] | None, time_col: str | None,

@@ -55,12 +55,12 @@ from artmuscle.cli._logs import (
     TimeColOption,
     TimeUnitOption,
     TopicOption,
+    check_commands_change,
     check_disjoint,
     check_holdout_tokens,
     check_work,
     decimated,
     log_setup,
-    warn_constant,
 )
 
 __all__ = ["MAX_RK4_STEPS", "check_work", "register"]
@@ -120,6 +120,10 @@ def register(app: typer.Typer) -> None:
                                                "whose std / scale exceeds this is reported "
                                                "unidentifiable."),
         seed: int = typer.Option(0, "--seed", help="Seed of the extra starting points."),
+        hysteresis: bool = typer.Option(None, "--hysteresis/--no-hysteresis", help="Fit the "
+                                        "braid hysteresis element (its three parameters "
+                                        "free, written to [hysteresis]); default: when the "
+                                        "robot has [hysteresis]."),
     ) -> None:
         """Fit model parameters to logged motion by simulation error; predict held-out logs."""
 
@@ -146,16 +150,18 @@ def register(app: typer.Typer) -> None:
             free_list = None
             if free:
                 free_list = [e for item in free for e in item.split(",") if e.strip()]
-            specs = free_parameters(arm, moving, free_list)
-            fit_logs = [reading.read(a) for a in logs]
-            held_logs = [reading.read(a) for a in holdout or []]
+            arm = _with_hysteresis(arm, hysteresis)
+            specs = free_parameters(arm, moving, free_list, hysteresis)
+            fit_logs, approach = _read_all(reading, logs)
+            held_logs, held_approach = _read_all(reading, holdout or [])
             sub = check_work(fit_logs + held_logs, substeps, fit_mod.default_substeps)
             thinned = decimated(fit_logs + held_logs)
-            warn_constant(fit_logs, moving, names)
+            check_commands_change(fit_logs, moving, names)
             res = _fit_with_progress(
                 arm, fit_logs, moving, specs, transient=json_out, hold_rad=hold_rad,
                 holdout=held_logs, n_starts=starts, max_steps=max_steps, substeps=sub,
-                max_relative_std=max_relative_std, seed=seed)
+                max_relative_std=max_relative_std, seed=seed, approach=approach,
+                holdout_approach=held_approach)
             doc = _write_outputs(cfg, res, out_dir, robot, tuple(names[i] for i in moving))
             doc["decimated"] = thinned
             if out_dir is not None:
@@ -168,6 +174,24 @@ def register(app: typer.Typer) -> None:
                 _print_table(doc)
 
         run_command(go)
+
+
+def _read_all(reading, args: list[str]) -> tuple[list, list]:
+    """The logs of ``args`` and the direction of approach of each (braid states)."""
+    pairs = [reading.read_with_approach(a) for a in args]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def _with_hysteresis(arm, hysteresis: bool | None):
+    """``arm`` with the braid element switched on (``--hysteresis``) or off
+    (``--no-hysteresis``); unchanged when not given."""
+    from artmuscle.identify.model import base_braid
+
+    if hysteresis is None:
+        return arm
+    if hysteresis:
+        return arm.with_imperfections(braid=base_braid(arm))
+    return arm if arm.imperfections is None else arm.with_imperfections(braid=None)
 
 
 def _write_outputs(cfg, res, out_dir: Path | None, robot: str,
@@ -205,7 +229,8 @@ def _warn_fit(doc: dict, converged: bool, max_relative_std: float) -> None:
     if not converged:
         err_console.print("[yellow]warning:[/] Levenberg-Marquardt stopped before "
                           "converging (raise --max-steps)", highlight=False)
-    err_console.print(f"[dim]{report.HYSTERESIS_CAVEAT}[/]", highlight=False)
+    if doc.get("hysteresis_caveat"):
+        err_console.print(f"[dim]{report.HYSTERESIS_CAVEAT}[/]", highlight=False)
 
 
 def _fit_with_progress(arm, fit_logs: list, moving: tuple[int, ...], specs: list, *,

@@ -94,10 +94,12 @@ def register(app: typer.Typer) -> None:
                                               setup.moving)
             out_dir = prepare_out(out)
             names = arm.joint_names
-            read = [reading.read(a) for a in logs]
+            pairs = [reading.read_with_approach(a) for a in logs]
+            read = [p[0] for p in pairs]
             sub = check_work(read, substeps, fit_mod.default_substeps)
             thinned = decimated(read)
-            results = fit_mod.predict(arm, read, moving, hold_rad=hold_rad, substeps=sub)
+            results = fit_mod.predict(arm, read, moving, hold_rad=hold_rad, substeps=sub,
+                                      approach=[p[1] for p in pairs])
             plots = []
             if out_dir is not None:
                 plots.append(str(report.overlay_plot(

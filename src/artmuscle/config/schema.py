@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from artmuscle.errors import ConfigError
 from artmuscle.model.arm import Arm
 from artmuscle.model.chain import Chain
+from artmuscle.model.imperfections import BraidFriction
 from artmuscle.model.joint import JointParams
 from artmuscle.model.muscle import MuscleParams
 from artmuscle.model.valve import ValveParams
@@ -225,6 +226,26 @@ class ValveConfig(_Strict):
                                        "(identified; 0: none)")
 
 
+class HysteresisConfig(_Strict):
+    """Braid hysteresis and dry friction of every muscle: the Bouc-Wen element of
+    :class:`~artmuscle.model.imperfections.BraidFriction` (``F = max(F_tondu - (F_dry + c_p P)
+    z, 0)``), its ``2n`` states ``z`` after ``[q, dq, P, dP]``. Present and ``enabled``: on (the
+    embedded thesis robots have none: the thesis model has no hysteresis)."""
+
+    enabled: bool = Field(default=True, description="switch the element on (false: keep the "
+                                                    "values, run without it)")
+    dry_force_n: float = Field(default=0.0, ge=0.0, le=500.0,
+                               description="F_dry, pressure-independent braid friction, N")
+    force_per_bar_n: float = Field(default=0.0, ge=0.0, le=200.0,
+                                   description="c_p, braid friction per bar of pressure, N/bar")
+    yield_contraction: float = Field(default=0.005, gt=0.0, le=0.1,
+                                     description="eps_y, contraction over which the friction "
+                                                 "builds up (pre-sliding), 1")
+    beta: float = Field(default=0.5, ge=0.0, le=1.0, description="Bouc-Wen beta (gamma = "
+                                                                 "1 - beta)")
+    exponent: float = Field(default=1.0, ge=1.0, le=10.0, description="Bouc-Wen exponent nb")
+
+
 class EndEffectorConfig(_Strict):
     offset_m: Position3 = Field(description="end-effector point in the last link frame, m")
     load_kg: float = Field(default=0.0, ge=0.0, le=50.0)
@@ -239,6 +260,8 @@ class RobotConfig(_Strict):
     pressure: PressureConfig = PressureConfig()
     muscle: MuscleDefaultsConfig = MuscleDefaultsConfig()
     valve: ValveConfig = ValveConfig()
+    hysteresis: HysteresisConfig | None = Field(
+        default=None, description="braid hysteresis of the muscles (identified); None: off")
     end_effector: EndEffectorConfig
     joints: list[JointConfig] = Field(min_length=1, max_length=16)
     notes: list[str] = Field(default_factory=list, description="provenance of the numbers")
@@ -430,11 +453,23 @@ def to_arm(cfg: RobotConfig) -> Arm:
     return _with_experiment_maps(arm, cfg)
 
 
+def braid_friction(h: HysteresisConfig, n_muscles: int) -> BraidFriction:
+    """The Bouc-Wen element of a ``[hysteresis]`` section, the same on each of ``n_muscles``
+    (SI: ``force_per_bar_n`` becomes N/Pa)."""
+    return BraidFriction(dry_force_n=jnp.full(n_muscles, h.dry_force_n),
+                         force_per_pa=jnp.full(n_muscles, h.force_per_bar_n / PA_PER_BAR),
+                         yield_contraction=jnp.full(n_muscles, h.yield_contraction),
+                         beta=float(h.beta), exponent=float(h.exponent))
+
+
 def _with_experiment_maps(arm: Arm, cfg: RobotConfig) -> Arm:
-    """``arm`` with the description's command delay and sensor offsets as
-    :class:`~artmuscle.model.imperfections.Imperfections`; unchanged (none) when all are 0."""
+    """``arm`` with the description's command delay, sensor offsets and braid hysteresis as
+    :class:`~artmuscle.model.imperfections.Imperfections`; unchanged (none) when all are
+    0 / off."""
     offsets = [j.angle_offset_rad for j in cfg.joints]
-    if cfg.valve.delay_s == 0.0 and not any(offsets):
+    h = cfg.hysteresis
+    braid = braid_friction(h, arm.n_muscles) if h is not None and h.enabled else None
+    if cfg.valve.delay_s == 0.0 and not any(offsets) and braid is None:
         return arm
     return arm.with_imperfections(command_delay_s=jnp.asarray(cfg.valve.delay_s),
-                                  angle_offset_rad=jnp.asarray(offsets))
+                                  angle_offset_rad=jnp.asarray(offsets), braid=braid)

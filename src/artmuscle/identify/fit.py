@@ -44,6 +44,7 @@ from artmuscle.identify.model import (
     default_substeps,
     default_valve_law,
     delayed_commands,
+    has_hysteresis,
     held_dynamics,
     prepare_data,
     simulate_file,
@@ -202,12 +203,16 @@ class Identifiability:
         relative_std: ``(p,)`` standard deviation / scale from the Gauss-Newton covariance.
         identifiable: ``(p,)`` ``relative_std <= max_relative_std``.
         singular_values: ``(p,)`` of the scaled Jacobian ``J / sqrt(N)``, descending.
+        correlation: ``(p, p)`` correlation matrix of the parameters from the same
+            covariance (1 on the diagonal; near +-1 off it: two parameters that the logs
+            cannot tell apart).
     """
 
     sensitivity_rad: np.ndarray
     relative_std: np.ndarray
     identifiable: np.ndarray
     singular_values: np.ndarray
+    correlation: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -258,27 +263,30 @@ class Identification:
 
 
 def evaluate(base: Arm, structure: Structure, values: np.ndarray,
-             logs: Sequence[MotionLog], hold_rad: dict[int, float] | None = None
-             ) -> tuple[FileResult, ...]:
-    """Simulate each log with ``values`` and score it (fit percent, RMS) on its window."""
+             logs: Sequence[MotionLog], hold_rad: dict[int, float] | None = None,
+             approach: Sequence[np.ndarray] | None = None) -> tuple[FileResult, ...]:
+    """Simulate each log with ``values`` and score it (fit percent, RMS) on its window
+    (``approach``: per log, the joints' directions of approach, for the braid states)."""
     if not logs:
         return ()
-    data = prepare_data(base, logs, structure.moving, hold_rad)
+    data = prepare_data(base, logs, structure.moving, hold_rad, approach)
     yhat = np.asarray(simulate_outputs_jit(base, structure, jnp.asarray(values), data))
     return tuple(_score(log, np.asarray(data.y_rad[f, :log.n_samples]),
                         yhat[f, :log.n_samples]) for f, log in enumerate(logs))
 
 
 def predict(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...], *,
-            hold_rad: dict[int, float] | None = None, substeps: int | None = None
-            ) -> tuple[FileResult, ...]:
+            hold_rad: dict[int, float] | None = None, substeps: int | None = None,
+            approach: Sequence[np.ndarray] | None = None) -> tuple[FileResult, ...]:
     """Simulate ``arm`` as it is (no fitting) from each log's measured initial state under
     its logged commands, and score it (fit percent, RMS) on its window.
 
     ``arm``'s own command delay and sensor offsets apply (a robot written by
     :func:`artmuscle.identify.report.fitted_config`); the joints not in ``moving`` are held
-    (``hold_rad``, default the logged mean). This is the simulation the fit scored, so a
-    fitted robot predicts the fitted windows at the fit's own fit percent.
+    (``hold_rad``, default the logged mean). With braid hysteresis (``[hysteresis]``) its
+    states start from each log's direction of approach (``approach``, as given to
+    :func:`identify`). This is the simulation the fit scored, so a fitted robot predicts the
+    fitted windows at the fit's own fit percent.
 
     Raises:
         InputError: no logs, no moving joint, signals missing (see :func:`prepare_data`).
@@ -289,8 +297,8 @@ def predict(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...], *,
         raise InputError("predict: no joint to predict")
     sub = default_substeps(min(log.dt_s for log in logs)) if substeps is None else substeps
     structure = Structure(moving=tuple(moving), specs=(), valve_law=default_valve_law(arm, ()),
-                          substeps=int(sub))
-    return evaluate(arm, structure, np.zeros(0), logs, hold_rad)
+                          substeps=int(sub), hysteresis=has_hysteresis(arm, ()))
+    return evaluate(arm, structure, np.zeros(0), logs, hold_rad, approach)
 
 
 def _score(log: MotionLog, y: np.ndarray, yhat: np.ndarray) -> FileResult:
@@ -316,10 +324,14 @@ def identifiability(jac_rad: np.ndarray, residual_rad: np.ndarray, n_obs: int,
     _, sv, vt = np.linalg.svd(jac_rad, full_matrices=False)
     floor = max(float(sv.max()) * 1e-10, 1e-300) if sv.size and sv.max() > 0 else 1e-300
     sv_safe = np.maximum(sv, floor)
-    rel = np.sqrt((vt.T**2) @ (1.0 / sv_safe**2) * s2)
+    cov = (vt.T / sv_safe**2) @ vt * s2
+    rel = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    denom = np.outer(rel, rel)
+    corr = np.where(denom > 0, cov / np.where(denom > 0, denom, 1.0), 0.0)
     return Identifiability(sensitivity_rad=sens, relative_std=rel,
                            identifiable=rel <= max_relative_std,
-                           singular_values=sv / math.sqrt(n_obs))
+                           singular_values=sv / math.sqrt(n_obs),
+                           correlation=np.clip(corr, -1.0, 1.0))
 
 
 def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
@@ -327,7 +339,9 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
              holdout: Sequence[MotionLog] = (), n_starts: int = 3, max_steps: int = 60,
              substeps: int | None = None, rtol: float = 1e-6, atol: float = 1e-9,
              max_relative_std: float = 0.1, seed: int = 0,
-             progress: Callable[[int], None] | None = None) -> Identification:
+             progress: Callable[[int], None] | None = None,
+             approach: Sequence[np.ndarray] | None = None,
+             holdout_approach: Sequence[np.ndarray] | None = None) -> Identification:
     """Fit ``specs`` to ``logs`` by simulation error (Levenberg-Marquardt, several starts).
 
     Args:
@@ -345,6 +359,9 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         max_relative_std: identifiability threshold on std / scale.
         seed: random seed of the extra starting points.
         progress: called with the LM step count as the fit advances (a progress bar).
+        approach, holdout_approach: per fitted / held-out log, the direction of approach of
+            each joint ``(n,)`` (:func:`artmuscle.identify.model.approach_direction`): where
+            the braid states start when the model has hysteresis (default: virgin, 0).
 
     Returns:
         :class:`Identification`.
@@ -362,8 +379,9 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
     dt_min = min(log.dt_s for log in list(logs) + list(holdout))
     sub = default_substeps(dt_min) if substeps is None else int(substeps)
     structure = Structure(moving=tuple(moving), specs=tuple(specs),
-                          valve_law=default_valve_law(base, specs), substeps=sub)
-    data = prepare_data(base, logs, structure.moving, hold_rad)
+                          valve_law=default_valve_law(base, specs), substeps=sub,
+                          hysteresis=has_hysteresis(base, specs))
+    data = prepare_data(base, logs, structure.moving, hold_rad, approach)
     residual = _Residual(base=base, data=data, structure=structure)
     p = len(specs)
     rng = np.random.default_rng(seed)
@@ -390,7 +408,7 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
                             int(n_masked) * len(moving), max_relative_std)
     files = tuple(_score(log, np.asarray(data.y_rad[f, :log.n_samples]),
                          yhat[f, :log.n_samples]) for f, log in enumerate(logs))
-    held_out = evaluate(base, structure, values, holdout, hold_rad)
+    held_out = evaluate(base, structure, values, holdout, hold_rad, holdout_approach)
     model = apply_parameters(base, structure, jnp.asarray(values))
     costs = np.asarray(out.costs)
     steps = np.asarray(out.steps)

@@ -27,9 +27,10 @@ import numpy as np
 from jaxtyping import Array
 
 from artmuscle.errors import InputError
-from artmuscle.identify.params import ParamSpec
+from artmuscle.identify.params import DEFAULT_YIELD_CONTRACTION, HYSTERESIS_KINDS, ParamSpec
 from artmuscle.io.logs import MotionLog
 from artmuscle.model.arm import Arm, rk4
+from artmuscle.model.imperfections import BraidFriction
 from artmuscle.model.valve import ValveParams
 
 
@@ -42,12 +43,15 @@ class Structure:
         specs: the free parameters.
         valve_law: ``"volume"`` (``wn = 2 pi fv / V``, 3.3) or ``"constant"`` ``wn``.
         substeps: RK4 steps per log sample.
+        hysteresis: the model has the braid element (its ``2n`` states ``z`` start at each
+            log's ``FitData.z0``).
     """
 
     moving: tuple[int, ...]
     specs: tuple[ParamSpec, ...]
     valve_law: str
     substeps: int
+    hysteresis: bool = False
 
 
 class FitData(eqx.Module):
@@ -61,6 +65,8 @@ class FitData(eqx.Module):
         y_rad: ``(F, N, m)`` measured angles of the ``m`` moving joints.
         mask: ``(F, N)`` 1 on real samples, 0 on padding.
         dt_s: ``(F,)`` sampling periods.
+        z0: ``(F, 2n)`` initial braid states (``+-1``: saturated by the direction of approach,
+            0: virgin), used when the model has hysteresis.
     """
 
     q0_rad: Array
@@ -71,6 +77,25 @@ class FitData(eqx.Module):
     y_rad: Array
     mask: Array
     dt_s: Array
+    z0: Array
+
+
+def has_hysteresis(arm: Arm, specs: Sequence[ParamSpec]) -> bool:
+    """Whether the identified model has the braid element: the base robot has one, or a
+    ``hysteresis.*`` parameter is free."""
+    braid = None if arm.imperfections is None else arm.imperfections.braid
+    return braid is not None or any(s.kind in HYSTERESIS_KINDS for s in specs)
+
+
+def base_braid(arm: Arm) -> BraidFriction:
+    """The base robot's braid element, or a zero-force one of yield contraction
+    :data:`~artmuscle.identify.params.DEFAULT_YIELD_CONTRACTION` (a fit switching it on)."""
+    braid = None if arm.imperfections is None else arm.imperfections.braid
+    if braid is not None:
+        return braid
+    m = arm.n_muscles
+    return BraidFriction(dry_force_n=jnp.zeros(m), force_per_pa=jnp.zeros(m),
+                         yield_contraction=jnp.full(m, DEFAULT_YIELD_CONTRACTION))
 
 
 def default_valve_law(arm: Arm, specs: Sequence[ParamSpec]) -> str:
@@ -103,6 +128,7 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     offsets = (jnp.zeros(base.n_joints) if imp is None
                else jnp.broadcast_to(imp.angle_offset_rad, (base.n_joints,)))
     valve_value = None
+    braid = base_braid(base) if structure.hysteresis else None
     for i, s in enumerate(structure.specs):
         v = values[i]
         j = s.joint
@@ -129,12 +155,16 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
             valve_value = v
         elif s.kind == "delay_s":
             delay = v
+        elif s.kind in HYSTERESIS_KINDS:
+            field = s.kind.removeprefix("hysteresis.")
+            braid = eqx.tree_at(lambda b, f=field: getattr(b, f), braid,
+                                jnp.full(base.n_muscles, v))
     if valve_value is not None:
         arm = eqx.tree_at(lambda a: a.valve, arm,
                           _fitted_valve(base.valve, structure.valve_law, valve_value))
     held = tuple(j for j in range(base.n_joints) if j not in structure.moving)
     return arm.with_imperfections(command_delay_s=delay, angle_offset_rad=offsets,
-                                  held_joints=held)
+                                  held_joints=held, braid=braid)
 
 
 def _fitted_valve(base: ValveParams, valve_law: str, value: Array) -> ValveParams:
@@ -175,17 +205,21 @@ def delayed_commands(u_pa: Array, delay_s: Array, dt_s: Array) -> Array:
 
 
 def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Array,
-                  p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array) -> Array:
+                  p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array,
+                  z0: Array | None = None) -> Array:
     """Simulated measured angles ``(N, m)`` of the moving joints for one log (RK4 of
     ``model.dynamics``; ``model`` from :func:`apply_parameters`, its held joints start, and
-    stay, at ``held_q_rad``)."""
+    stay, at ``held_q_rad``; with hysteresis its braid states start at ``z0`` ``(2n,)``)."""
     n = model.n_joints
     mov = np.array(structure.moving)
     is_moving = np.isin(np.arange(n), mov)
     imp = model.imperfections
     q_init = jnp.where(is_moving, q0_rad - imp.angle_offset_rad, held_q_rad)
     dq_init = jnp.where(is_moving, dq0_rad_s, 0.0)
-    x0 = jnp.concatenate([q_init, dq_init, p0_pa, jnp.zeros(2 * n)])
+    parts = [q_init, dq_init, p0_pa, jnp.zeros(2 * n)]
+    if structure.hysteresis:
+        parts.append(jnp.zeros(2 * n) if z0 is None else z0)
+    x0 = jnp.concatenate(parts)
     ud = delayed_commands(u_pa, imp.command_delay_s, dt_s)
     h = dt_s / structure.substeps
 
@@ -202,9 +236,10 @@ def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Ar
 def simulate_outputs(base: Arm, structure: Structure, values: Array, data: FitData) -> Array:
     """Simulated angles ``(F, N, m)`` of every log for physical parameter ``values`` ``(p,)``."""
     model = apply_parameters(base, structure, values)
-    return jax.vmap(lambda q0, dq0, p0, hq, u, dt: simulate_file(model, structure, q0, dq0, p0,
-                                                                 hq, u, dt))(
-        data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s)
+    return jax.vmap(lambda q0, dq0, p0, hq, u, dt, z0: simulate_file(
+        model, structure, q0, dq0, p0, hq, u, dt, z0))(
+        data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s,
+        data.z0)
 
 
 
@@ -219,8 +254,46 @@ def _initial_rate(log: MotionLog, i: int) -> float:
     return float(np.polyfit(t, log.q_rad[:k, i], 1)[0])
 
 
+def approach_direction(t_s: np.ndarray, q_rad: np.ndarray, t0_s: float,
+                       min_move_rad: float = 0.05) -> np.ndarray:
+    """The direction from which each joint came to its angle at ``t0_s`` ``(n,)``: +1 from
+    below, -1 from above, 0 when it never moved by ``min_move_rad`` before (or has no angle).
+
+    Args:
+        t_s: ``(N,)`` times of a log, s.
+        q_rad: ``(N, n)`` its angles (NaN columns: no angle), rad.
+        t0_s: the start of a window, s; only samples before it are read.
+        min_move_rad: the smallest departure that counts as a motion, rad.
+
+    The braid states of a window then start saturated, ``z0 = sgn(deps/dt)`` of that motion
+    (:func:`initial_braid_states`): the joint settled with its friction fully developed.
+    """
+    before = np.asarray(t_s) < t0_s
+    q = np.asarray(q_rad)[before]
+    out = np.zeros(q_rad.shape[1])
+    if q.shape[0] == 0:
+        return out
+    for i in range(q.shape[1]):
+        col = q[:, i]
+        if not np.all(np.isfinite(col)):
+            continue
+        far = np.flatnonzero(np.abs(col - col[-1]) > min_move_rad)
+        if far.size:
+            out[i] = float(np.sign(col[-1] - col[far[-1]]))
+    return out
+
+
+def initial_braid_states(arm: Arm, q_rad: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """``z0 = sgn(deps_i/dt)`` ``(2n,)`` of a motion in ``direction`` ``(n,)`` at ``q_rad``
+    ``(n,)`` (agonist +1 and antagonist -1 after a rise of the joint angle)."""
+    rates = np.asarray(arm.contraction_rates(jnp.asarray(q_rad, dtype=float),
+                                             jnp.asarray(direction, dtype=float)))
+    return np.sign(rates)
+
+
 def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
-                 hold_rad: dict[int, float] | None = None) -> FitData:
+                 hold_rad: dict[int, float] | None = None,
+                 approach: Sequence[np.ndarray] | None = None) -> FitData:
     """Stack logs into a :class:`FitData`, checking the signals the fit needs.
 
     Args:
@@ -230,6 +303,8 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
             required).
         hold_rad: ``{joint index: angle}`` for held joints; a held joint without one is held
             at the mean of its logged angle.
+        approach: per log, the direction of approach of each joint ``(n,)``
+            (:func:`approach_direction`; default 0: the braid starts virgin).
 
     Raises:
         InputError: a required signal is missing.
@@ -270,12 +345,15 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         y = log.q_rad[:, list(moving)]
         y_pad = np.concatenate([y, np.repeat(y[-1:], pad, axis=0)])
         mask = np.concatenate([np.ones(log.n_samples), np.zeros(pad)])
-        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s))
+        d = np.zeros(n) if approach is None else np.asarray(approach[len(rows)], dtype=float)
+        z0 = initial_braid_states(arm, q0, np.where(np.isin(np.arange(n), moving), d, 0.0))
+        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s, z0))
     cols = list(zip(*rows, strict=True))
     return FitData(q0_rad=jnp.asarray(np.stack(cols[0])), dq0_rad_s=jnp.asarray(np.stack(cols[1])),
                    p0_pa=jnp.asarray(np.stack(cols[2])), held_q_rad=jnp.asarray(np.stack(cols[3])),
                    u_pa=jnp.asarray(np.stack(cols[4])), y_rad=jnp.asarray(np.stack(cols[5])),
-                   mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])))
+                   mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])),
+                   z0=jnp.asarray(np.stack(cols[8])))
 
 
 def default_substeps(dt_s: float, max_step_s: float = 0.0101) -> int:

@@ -20,7 +20,14 @@ kind                           meaning (model term)                             
 ``valve.flow_constant_m3_s``   ``fv`` of ``wn = 2 pi fv / V`` (3.3)                   m^3/s
 ``valve.constant_wn_rad_s``    a volume-independent ``wn`` (3.2)                      rad/s
 ``delay_s``                    pure command delay (fractional, interpolated)          s
+``hysteresis.dry_force_n``     Bouc-Wen braid friction ``F_dry`` of every muscle      N
+``hysteresis.force_per_pa``    its pressure part ``c_p`` (``F_dry + c_p P``)          N/Pa
+``hysteresis.yield_contraction``  its pre-sliding contraction ``eps_y``               1
 =============================  =====================================================  =========
+
+A ``hysteresis.*`` parameter switches the braid element on (its states ``z`` start at the
+direction of approach of each log, :func:`artmuscle.identify.model.approach_direction`); a
+base robot with ``[hysteresis]`` has the three in its default free set.
 
 Inside the fit each parameter is ``value = clip(start + scale * theta, lower, upper)`` with
 ``theta`` of order one; ``scale`` is ``|start|`` for parameters whose size is their natural
@@ -40,13 +47,21 @@ from artmuscle.model.muscle import eps_max
 JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale", "com_scale",
                "eps0_agonist", "eps0_antagonist", "k", "k_agonist", "k_antagonist",
                "angle_offset_rad")
-GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", "delay_s")
+HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
+                    "hysteresis.yield_contraction")
+GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", "delay_s",
+                *HYSTERESIS_KINDS)
 #: The default free set of a joint (the valve and delay are added once).
 DEFAULT_JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale",
                        "eps0_agonist", "eps0_antagonist", "k", "angle_offset_rad")
 #: Typical magnitude (theta scale) of parameters that may start at zero.
 _TYPICAL = {"damping_nms_rad": 0.5, "coulomb_friction_nm": 0.2, "angle_offset_rad": 0.02,
-            "delay_s": 0.02, "eps0_agonist": 0.05, "eps0_antagonist": 0.05}
+            "delay_s": 0.02, "eps0_agonist": 0.05, "eps0_antagonist": 0.05,
+            "hysteresis.dry_force_n": 5.0, "hysteresis.force_per_pa": 3.0e-5}
+#: Where a parameter that the base robot has at zero starts (off its lower bound).
+_OFF_ZERO = {"delay_s": 0.01, "hysteresis.dry_force_n": 2.0, "hysteresis.force_per_pa": 1.0e-5}
+#: The braid element a fit switches on when the base robot has none.
+DEFAULT_YIELD_CONTRACTION = 0.005
 
 
 @dataclass(frozen=True)
@@ -87,6 +102,12 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
             np.asarray(imp.angle_offset_rad), (arm.n_joints,))[j])
     if kind == "delay_s":
         return 0.0 if imp is None else float(imp.command_delay_s)
+    if kind in HYSTERESIS_KINDS:
+        braid = None if imp is None else imp.braid
+        if braid is None:
+            return DEFAULT_YIELD_CONTRACTION if kind == "hysteresis.yield_contraction" else 0.0
+        field = kind.removeprefix("hysteresis.")
+        return float(np.mean(np.asarray(getattr(braid, field))))
     if kind == "valve.flow_constant_m3_s":
         return arm.valve.flow_constant_cm3_s * 1.0e-6
     if kind == "valve.constant_wn_rad_s":
@@ -117,6 +138,12 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.5, 2000.0
     if kind == "delay_s":
         return 0.0, 0.25
+    if kind == "hysteresis.dry_force_n":
+        return 0.0, 200.0
+    if kind == "hysteresis.force_per_pa":
+        return 0.0, 2.0e-3
+    if kind == "hysteresis.yield_contraction":
+        return 2.0e-4, 0.05
     raise AssertionError(kind)
 
 
@@ -136,10 +163,11 @@ def _make_spec(arm: Arm, name: str, kind: str, j: int, moving: tuple[int, ...],
                 from None
         if not hi > lo:
             raise InputError(f"--free {name}: upper bound {hi:g} must exceed lower {lo:g}")
-    if kind == "delay_s" and start == 0.0:
-        start = 0.01  # a robot without a delay: start the fit off zero
+    if kind in _OFF_ZERO and start == 0.0:
+        start = _OFF_ZERO[kind]  # a robot without a delay / friction: start off zero
     start = float(np.clip(start, lo, hi))
-    if kind in ("delay_s", "angle_offset_rad") or abs(start) < 1e-9:
+    if kind in ("delay_s", "angle_offset_rad", "hysteresis.dry_force_n",
+                "hysteresis.force_per_pa") or abs(start) < 1e-12:
         scale = _TYPICAL.get(kind, 1.0)
     else:
         scale = abs(start)
@@ -148,8 +176,8 @@ def _make_spec(arm: Arm, name: str, kind: str, j: int, moving: tuple[int, ...],
                      start=start, scale=float(scale))
 
 
-def free_parameters(arm: Arm, moving: tuple[int, ...],
-                    free: list[str] | None = None) -> tuple[ParamSpec, ...]:
+def free_parameters(arm: Arm, moving: tuple[int, ...], free: list[str] | None = None,
+                    hysteresis: bool | None = None) -> tuple[ParamSpec, ...]:
     """Resolve the free-parameter list (``--free``) into :class:`ParamSpec` s.
 
     Args:
@@ -157,7 +185,11 @@ def free_parameters(arm: Arm, moving: tuple[int, ...],
         moving: indices of the joints being identified.
         free: entries ``NAME`` or ``NAME=LO:HI``; ``None`` gives the default set
             (:data:`DEFAULT_JOINT_KINDS` on every moving joint, the valve constant of the
-            base robot's valve law and the delay).
+            base robot's valve law and the delay, and the :data:`HYSTERESIS_KINDS` when
+            ``hysteresis``).
+        hysteresis: fit the braid hysteresis: its kinds join the default set, or an explicit
+            ``free`` that does not name them; None: in the default set when the base robot
+            has it (``[hysteresis]``).
 
     Raises:
         InputError: unknown name, a joint that is not moving, malformed bounds, both valve laws.
@@ -168,6 +200,12 @@ def free_parameters(arm: Arm, moving: tuple[int, ...],
                  else "valve.flow_constant_m3_s")
         free = [f"{names[j]}.{k}" for j in moving for k in DEFAULT_JOINT_KINDS]
         free += [valve, "delay_s"]
+        has_braid = arm.imperfections is not None and arm.imperfections.braid is not None
+        if has_braid if hysteresis is None else hysteresis:
+            free += list(HYSTERESIS_KINDS)
+    elif hysteresis:
+        named = {e.partition("=")[0].strip() for e in free}
+        free = list(free) + [k for k in HYSTERESIS_KINDS if k not in named]
     specs: list[ParamSpec] = []
     for entry in free:
         entry = entry.strip()

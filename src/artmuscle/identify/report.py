@@ -9,8 +9,9 @@
   TOML file that ``load_robot(path)`` accepts and ``artmuscle predict`` simulates as the fit
   did.
 
-The model has no hysteresis (thesis 5.4 names it as the model's main missing effect): every
-report carries :data:`HYSTERESIS_CAVEAT`.
+Without the braid hysteresis element (thesis 5.4 names hysteresis as the model's main
+missing effect) a report carries :data:`HYSTERESIS_CAVEAT`; with it (``--hysteresis`` or a
+base robot with ``[hysteresis]``) the fitted element is written to ``[hysteresis]``.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ def summary(res: Identification, robot_config: str | None = None,
             "scale": res.structure.specs[i].scale,
             "sensitivity_rad": float(ident.sensitivity_rad[i]),
             "relative_std": float(ident.relative_std[i]),
+            "std": float(ident.relative_std[i] * res.structure.specs[i].scale),
             "identifiable": bool(ident.identifiable[i]),
             "at_bound": bool(math.isclose(res.values[i], res.structure.specs[i].lower,
                                           abs_tol=1e-12)
@@ -63,6 +65,9 @@ def summary(res: Identification, robot_config: str | None = None,
         "unidentifiable": [n for i, n in enumerate(names) if not ident.identifiable[i]],
         "identifiability": details,
         "singular_values": [float(v) for v in ident.singular_values],
+        "correlation": {"parameters": list(names),
+                        "matrix": [[float(c) for c in row] for row in ident.correlation]},
+        "hysteresis": res.structure.hysteresis,
         "converged": res.converged,
         "start_costs": [float(c) for c in res.start_costs],
         "start_iterations": [int(k) for k in res.start_iterations],
@@ -71,7 +76,7 @@ def summary(res: Identification, robot_config: str | None = None,
         "substeps": res.structure.substeps,
         "plots": plots or [],
         "elapsed_s": res.elapsed_s,
-        "hysteresis_caveat": HYSTERESIS_CAVEAT,
+        "hysteresis_caveat": None if res.structure.hysteresis else HYSTERESIS_CAVEAT,
     }
 
 
@@ -129,10 +134,28 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
                                               else [x * v for x in inertia])
         elif spec.kind == "com_scale":
             joint["link"]["com_m"] = [x * v for x in joint["link"]["com_m"]]
+    if res.structure.hysteresis:
+        data["hysteresis"] = hysteresis_section(res.model, data.get("hysteresis"))
     data["notes"] = notes
     data["name"] = name or f"{cfg.name}_identified"
     parse_robot(_drop_none(data), "<fitted robot>")
     return _drop_none(data)
+
+
+def hysteresis_section(model: Any, old: dict | None) -> dict:
+    """The ``[hysteresis]`` table of a fitted model's braid element (the same on every
+    muscle: the fit's parameters are global), ``force_per_bar_n`` in N/bar."""
+    import numpy as np
+
+    from artmuscle.units import PA_PER_BAR
+
+    braid = model.imperfections.braid
+    out = dict(old or {})
+    out.update(enabled=True, dry_force_n=float(np.mean(np.asarray(braid.dry_force_n))),
+               force_per_bar_n=float(np.mean(np.asarray(braid.force_per_pa))) * PA_PER_BAR,
+               yield_contraction=float(np.mean(np.asarray(braid.yield_contraction))),
+               beta=float(braid.beta), exponent=float(braid.exponent))
+    return out
 
 
 def _drop_none(obj: Any) -> Any:

@@ -121,7 +121,8 @@ class Arm(eqx.Module):
     def make_state(self, q: ArrayLike, dq: ArrayLike | None = None,
                    pressures_pa: ArrayLike | None = None,
                    pressure_rates_pa_s: ArrayLike | None = None) -> Array:
-        """Assemble a state vector ``(6n,)``; missing parts are zero."""
+        """Assemble a state vector ``(nx,)``; missing parts are zero (with braid hysteresis
+        the ``2n`` states ``z`` too: the virgin braid)."""
         n = self.n_joints
         q = jnp.asarray(q, dtype=float).reshape(n)
         z1 = jnp.zeros(n)
@@ -131,6 +132,8 @@ class Arm(eqx.Module):
                  .reshape(2 * n),
                  z2 if pressure_rates_pa_s is None else jnp.asarray(pressure_rates_pa_s,
                                                                     dtype=float).reshape(2 * n)]
+        if self._braid is not None:
+            parts.append(z2)
         return jnp.concatenate(parts)
 
     def with_imperfections(self, **changes: Any) -> Arm:
