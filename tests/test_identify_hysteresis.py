@@ -1,0 +1,200 @@
+"""Braid hysteresis in the identification and in the robot description: the ``[hysteresis]``
+section switches the Bouc-Wen element on, ``identify`` fits it (its states start from each
+window's direction of approach) and writes it, ``predict`` reproduces the fit with it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from artmuscle.cli import app
+from artmuscle.config import load_robot, robot_config
+from artmuscle.config.schema import parse_robot, to_arm
+from artmuscle.errors import ConfigError
+from artmuscle.identify import free_parameters, identify, read_log, write_native_log
+from artmuscle.identify.model import approach_direction, initial_braid_states
+from artmuscle.simulate import rollout
+from artmuscle.units import PA_PER_BAR
+
+ELBOW = ["--joint", "elbow", "--hold", "shoulder=0"]
+#: The hysteresis of the synthetic robot (N, N/bar, 1).
+HYST = {"dry_force_n": 8.0, "force_per_bar_n": 4.0, "yield_contraction": 0.004}
+
+
+def _json(result) -> dict:
+    text = getattr(result, "stdout", None) or result.output
+    return json.loads(text[text.index("{"):text.rindex("}") + 1])
+
+
+def _robot(hyst: dict | None = None, **elbow) -> dict:
+    data = robot_config("thesis_arm_2dof").model_dump(mode="python", exclude_none=True)
+    if hyst is not None:
+        data["hysteresis"] = dict(hyst)
+    data["joints"][1].update(elbow)
+    return data
+
+
+# ----------------------------------------------------------------------------- schema
+def test_the_hysteresis_section_switches_the_braid_element_on():
+    assert load_robot("thesis_arm_2dof").imperfections is None  # embedded: off
+    arm = to_arm(parse_robot(_robot(HYST)))
+    assert arm.nx == 8 * arm.n_joints
+    braid = arm.imperfections.braid
+    np.testing.assert_allclose(np.asarray(braid.dry_force_n), 8.0)
+    np.testing.assert_allclose(np.asarray(braid.force_per_pa), 4.0 / PA_PER_BAR)
+    assert arm.make_state([0.0, 0.1]).shape == (8 * arm.n_joints,)
+    off = to_arm(parse_robot(_robot({**HYST, "enabled": False})))
+    assert off.imperfections is None and off.nx == 6 * off.n_joints
+    with pytest.raises(ConfigError, match="hysteresis.yield_contraction"):
+        parse_robot(_robot({**HYST, "yield_contraction": 0.0}))
+
+
+def test_the_braid_starts_from_the_direction_of_approach():
+    t = 0.01 * np.arange(400)
+    q = np.zeros((400, 2))
+    q[:, 1] = np.where(t < 1.0, 0.2, 1.0)  # a rise at 1 s, then rest
+    assert approach_direction(t, q, 3.0).tolist() == [0.0, 1.0]
+    q[:, 1] = np.where(t < 1.0, 1.0, 0.2)
+    assert approach_direction(t, q, 3.0).tolist() == [0.0, -1.0]
+    assert approach_direction(t, q, 0.5).tolist() == [0.0, 0.0]  # never moved before
+    arm = load_robot("thesis_arm_2dof")
+    # after a rise the agonist has shortened (z = +1), the antagonist stretched (z = -1)
+    assert initial_braid_states(arm, np.zeros(2), np.array([0.0, 1.0])).tolist() == \
+        [0.0, 0.0, 1.0, -1.0]
+
+
+# ----------------------------------------------------------------------------- synthetic
+def _steps(n: int = 500) -> np.ndarray:
+    """Elbow up at 0.5 s, down at 2.5 s (sum 4.2 bar), shoulder at 1.5 / 1.5 bar."""
+    pdes = np.tile([1.5e5, 1.5e5, 1.1e5, 3.1e5], (n, 1))
+    pdes[50:, 2:] = [3.1e5, 1.1e5]
+    pdes[250:, 2:] = [1.6e5, 2.6e5]
+    return pdes
+
+
+def _simulate(arm, pdes: np.ndarray, delay_samples: int, seed: int) -> np.ndarray:
+    """Measured elbow angles ``(N, 2)`` (shoulder held at 0): 2 mrad noise."""
+    held = arm.with_imperfections(held_joints=(0,))
+    delayed = np.concatenate([np.repeat(pdes[:1], delay_samples, axis=0),
+                              pdes[:-delay_samples]])
+    x0 = held.make_state([0.0, 0.0], pressures_pa=pdes[0])
+    xs = np.asarray(rollout(held, x0, jnp.asarray(delayed), 0.01))[:pdes.shape[0]]
+    q = xs[:, :2] + np.random.default_rng(seed).normal(0, 0.002, size=(len(pdes), 2))
+    q[:, 0] = 0.0
+    return q
+
+
+FREE = ["elbow.damping_nms_rad", "elbow.k", "valve.flow_constant_m3_s", "delay_s",
+        "hysteresis.dry_force_n", "hysteresis.force_per_pa", "hysteresis.yield_contraction"]
+
+
+@pytest.mark.slow(minutes=1)
+def test_synthetic_recovery_with_hysteresis_on(tmp_path):
+    """Logs from a perturbed robot (+-20 % on every free parameter, 2 mrad noise, 20 ms
+    delay) are identified back within 3 % on every identifiable parameter."""
+    base_hyst = {"dry_force_n": 8.0, "force_per_bar_n": 4.0, "yield_contraction": 0.004}
+    base = to_arm(parse_robot(_robot(base_hyst, damping_nms_rad=0.8)))
+    true_hyst = {"dry_force_n": 9.6, "force_per_bar_n": 3.2, "yield_contraction": 0.0048}
+    data = _robot(true_hyst, damping_nms_rad=0.64)
+    data["joints"][1]["muscle"]["k"] *= 1.2
+    data["valve"]["flow_constant_cm3_s"] *= 0.8
+    truth = to_arm(parse_robot(data))
+    pdes = _steps()
+    logs = []
+    for seed in (0, 1):
+        path = tmp_path / f"steps{seed}.csv"
+        write_native_log(path, 0.01 * np.arange(len(pdes)), _simulate(truth, pdes, 2, seed),
+                         pdes)
+        logs.append(read_log(str(path), 2))
+    specs = free_parameters(base, (1,), FREE)
+    res = identify(base, logs, (1,), specs, hold_rad={0: 0.0}, n_starts=1, max_steps=40)
+    want = {"elbow.damping_nms_rad": 0.64, "elbow.k": 1.2 * 1.2,
+            "valve.flow_constant_m3_s": 0.8 * 380e-6, "delay_s": 0.02,
+            "hysteresis.dry_force_n": 9.6, "hysteresis.force_per_pa": 3.2 / PA_PER_BAR,
+            "hysteresis.yield_contraction": 0.0048}
+    got = res.parameters()
+    identified = [n for n, v in got.items() if v is not None]
+    assert {"elbow.damping_nms_rad", "elbow.k", "delay_s"} <= set(identified)
+    for name in identified:
+        assert got[name] == pytest.approx(want[name], rel=0.03), name
+    assert min(f.fit_percent for f in res.files) > 95.0
+
+
+# ----------------------------------------------------------------------------- round trip
+LAB = Path("/work/shared/data/lab_elbow")
+LAB_COLUMNS = {"q2_rad": "/joint_states/position[3]", "pdes3_bar": "/joint_states/effort[6]",
+               "pdes4_bar": "/joint_states/effort[7]"}
+LAB_ARGS = [a for sig, col in LAB_COLUMNS.items()
+            for a in ("--map", f"{sig}={col}_y", "--time-col-of", f"{sig}={col}_x")]
+
+
+def _round_trip(tmp_path: Path, windows: list[str], extra: list[str], free: str
+                ) -> tuple[dict, dict]:
+    runner = CliRunner()
+    out = tmp_path / "fit"
+    r1 = runner.invoke(app, ["identify", *windows, *ELBOW, *extra, "--free", free,
+                             "--hysteresis", "--starts", "1", "--max-steps", "12",
+                             "--out", str(out), "--json"])
+    assert r1.exit_code == 0, r1.output
+    r2 = runner.invoke(app, ["predict", *windows, *ELBOW, *extra,
+                             "--robot", str(out / "robot.toml"), "--json"])
+    assert r2.exit_code == 0, r2.output
+    fit, pred = _json(r1), _json(r2)
+    assert fit["hysteresis"] is True and fit["hysteresis_caveat"] is None
+    arm = load_robot(out / "robot.toml")
+    assert arm.imperfections.braid is not None
+    assert float(arm.imperfections.braid.dry_force_n[0]) == pytest.approx(
+        fit["identifiability"]["hysteresis.dry_force_n"]["value"])
+    for w in windows:
+        assert pred["fit_percent"][w] == pytest.approx(fit["fit_percent"][w], abs=0.01)
+    return fit, pred
+
+
+@pytest.mark.slow(minutes=1)
+def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
+    """A window after a rise: its braid states start saturated, in fit and predict alike."""
+    base = to_arm(parse_robot(_robot(HYST)))
+    pdes = _steps()
+    path = tmp_path / "steps.csv"
+    write_native_log(path, 0.01 * np.arange(len(pdes)), _simulate(base, pdes, 2, 0), pdes)
+    fit, _ = _round_trip(tmp_path, [f"{path}@2.0:4.99"], [],
+                         "damping_nms_rad,delay_s,hysteresis.dry_force_n")
+    assert fit["fit_percent"][f"{path}@2.0:4.99"] > 90.0
+
+
+@pytest.mark.slow(minutes=2)
+@pytest.mark.skipif(not LAB.is_dir(), reason="the shared lab elbow logs are not here")
+def test_round_trip_with_hysteresis_on_the_shared_logs(tmp_path):
+    """An up step and the reversal after it of the real elbow (.csv.gz read directly)."""
+    log = LAB / "simwithinitpres4step.csv.gz"
+    windows = [f"{log}@27.6:32.1", f"{log}@52.4:56.9"]
+    _round_trip(tmp_path, windows, LAB_ARGS,
+                "damping_nms_rad,k,eps0_agonist,eps0_antagonist,angle_offset_rad=-1.5:1.5,"
+                "valve.flow_constant_m3_s,delay_s")
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.fixture(scope="module")
+def lab_log(tmp_path_factory) -> Path:
+    pdes = _steps(200)
+    path = tmp_path_factory.mktemp("bad") / "steps.csv"
+    q = np.zeros((200, 2))
+    write_native_log(path, 0.01 * np.arange(200), q, pdes)
+    return path
+
+
+@pytest.mark.parametrize("window, match", [
+    ("@1.0:9.0", "after the log's last sample"),
+    ("@-5:1.0", "before the log's first sample"),
+    ("@0.6:1.9", "never change over the window used"),
+])
+def test_bad_windows_exit_2_with_one_message(lab_log, window, match):
+    r = CliRunner().invoke(app, ["identify", f"{lab_log}{window}", *ELBOW, "--json"])
+    assert r.exit_code == 2, r.output
+    assert match in r.output
+    assert "Traceback" not in r.output
