@@ -17,7 +17,7 @@ from artmuscle.config import load_robot, robot_config
 from artmuscle.config.schema import parse_robot, to_arm
 from artmuscle.errors import ConfigError
 from artmuscle.identify import free_parameters, identify, read_log, write_native_log
-from artmuscle.identify.model import approach_direction, initial_braid_states
+from artmuscle.identify.model import approach_path, braid_states_after
 from artmuscle.simulate import rollout
 from artmuscle.units import PA_PER_BAR
 
@@ -50,22 +50,33 @@ def test_the_hysteresis_section_switches_the_braid_element_on():
     assert arm.make_state([0.0, 0.1]).shape == (8 * arm.n_joints,)
     off = to_arm(parse_robot(_robot({**HYST, "enabled": False})))
     assert off.imperfections is None and off.nx == 6 * off.n_joints
-    with pytest.raises(ConfigError, match="hysteresis.yield_contraction"):
+    with pytest.raises(ConfigError, match=r"hysteresis\.yield_contraction"):
         parse_robot(_robot({**HYST, "yield_contraction": 0.0}))
 
 
-def test_the_braid_starts_from_the_direction_of_approach():
-    t = 0.01 * np.arange(400)
-    q = np.zeros((400, 2))
-    q[:, 1] = np.where(t < 1.0, 0.2, 1.0)  # a rise at 1 s, then rest
-    assert approach_direction(t, q, 3.0).tolist() == [0.0, 1.0]
-    q[:, 1] = np.where(t < 1.0, 1.0, 0.2)
-    assert approach_direction(t, q, 3.0).tolist() == [0.0, -1.0]
-    assert approach_direction(t, q, 0.5).tolist() == [0.0, 0.0]  # never moved before
-    arm = load_robot("thesis_arm_2dof")
-    # after a rise the agonist has shortened (z = +1), the antagonist stretched (z = -1)
-    assert initial_braid_states(arm, np.zeros(2), np.array([0.0, 1.0])).tolist() == \
-        [0.0, 0.0, 1.0, -1.0]
+def test_the_braid_starts_from_the_path_that_led_to_the_window():
+    arm = to_arm(parse_robot(_robot(HYST)))
+    t = 0.01 * np.arange(600)
+    q = np.zeros((600, 2))
+
+    def z_after(q_elbow: np.ndarray, t0: float = 5.0) -> np.ndarray:
+        q[:, 1] = q_elbow
+        path = approach_path(t, q, t0)
+        assert np.all(np.abs(path[1:-1] - path[:-2]).max(axis=1) >= 2e-3 - 1e-12)
+        return np.asarray(braid_states_after(arm, jnp.asarray(path)))
+
+    rise = np.clip((t - 1.0) / 0.5, 0.0, 1.0) * 0.8  # 0 -> 0.8 rad, then rest + noise
+    noise = np.random.default_rng(0).normal(0, 5e-4, 600)
+    # after a rise the agonist has shortened (z -> +1), the antagonist stretched (z -> -1)
+    np.testing.assert_allclose(z_after(rise + noise)[2:], [1.0, -1.0], atol=0.02)
+    np.testing.assert_allclose(z_after(0.8 - rise + noise)[2:], [-1.0, 1.0], atol=0.02)
+    np.testing.assert_allclose(z_after(rise, t0=0.5), 0.0)  # no motion before: virgin
+    # an overshoot then a settle of 0.05 rad from below: the braid is between the two
+    over = rise + np.where(t > 1.5, 0.2 * np.clip((2.5 - t), 0, 1) - 0.05 * np.clip(
+        (t - 2.5), 0, 1), 0.0)
+    z = z_after(over)
+    assert -1.0 < z[2] < 0.0 < z[3] < 1.0
+    assert z[0] == z[1] == 0.0  # the held shoulder did not move
 
 
 # ----------------------------------------------------------------------------- synthetic

@@ -46,6 +46,9 @@ MaxSamplesOption = typer.Option(100_000, "--max-samples", help="Samples kept per
                                 "logs are decimated (said on stderr).")
 TopicOption = typer.Option(None, "--topic", help="ROS logs (.bag, .mcap, .db3, rosbag2 "
                            "folder): the JointState topic (default /joint_states).")
+HysteresisOption = typer.Option(None, "--hysteresis/--no-hysteresis", help="Fit the braid "
+                                "hysteresis element (its three parameters free, written to "
+                                "[hysteresis]); default: when the robot has [hysteresis].")
 SubstepsOption = typer.Option(None, "--substeps", help="RK4 steps per log sample (default: "
                               "steps of at most ~10 ms).")
 
@@ -233,16 +236,16 @@ class LogReading:
         return log
 
     def read_with_approach(self, arg: str) -> tuple[MotionLog, np.ndarray]:
-        """:meth:`read`, and the direction from which each joint came to the window's first
-        angle ``(n,)`` (read from the log before the window; 0 without one): where the braid
-        hysteresis states start (:func:`artmuscle.identify.model.approach_direction`)."""
-        from artmuscle.identify.model import approach_direction
+        """:meth:`read`, and the angle path ``(H, n)`` that led to the window's start (read
+        from the log before the window; one row without one): where the braid hysteresis
+        states start (:func:`artmuscle.identify.model.approach_path`)."""
+        from artmuscle.identify.model import approach_path
         from artmuscle.io.logs import parse_log_argument, read_log
 
         log = self.read(arg)
         src = parse_log_argument(arg)
         if src.t0_s is None:
-            return log, np.zeros(self.n_joints)
+            return log, np.nan_to_num(log.q_rad[:1])
         key = str(src.path.resolve())
         if key not in self._whole:
             self._whole[key] = read_log(str(src.path), self.n_joints, mapping=self.mapping,
@@ -250,7 +253,7 @@ class LogReading:
                                         time_unit=self.time_unit, max_samples=None,
                                         topic=self.topic)
         whole = self._whole[key]
-        return log, approach_direction(whole.t_s, whole.q_rad, float(log.t_s[0]))
+        return log, approach_path(whole.t_s, whole.q_rad, float(log.t_s[0]))
 
 
 def _check_window(log: MotionLog, t0_s: float | None, t1_s: float | None) -> None:

@@ -46,6 +46,7 @@ from artmuscle.cli._common import (
 from artmuscle.cli._logs import (
     MAX_RK4_STEPS,
     HoldOption,
+    HysteresisOption,
     JointOption,
     MapOption,
     MaxSamplesOption,
@@ -120,10 +121,7 @@ def register(app: typer.Typer) -> None:
                                                "whose std / scale exceeds this is reported "
                                                "unidentifiable."),
         seed: int = typer.Option(0, "--seed", help="Seed of the extra starting points."),
-        hysteresis: bool = typer.Option(None, "--hysteresis/--no-hysteresis", help="Fit the "
-                                        "braid hysteresis element (its three parameters "
-                                        "free, written to [hysteresis]); default: when the "
-                                        "robot has [hysteresis]."),
+        hysteresis: bool = HysteresisOption,
     ) -> None:
         """Fit model parameters to logged motion by simulation error; predict held-out logs."""
 
@@ -143,17 +141,16 @@ def register(app: typer.Typer) -> None:
             cfg = robot_config(robot)
             setup = log_setup(robot, joint, hold, mapping, time_col, time_col_of, time_unit,
                               max_samples, topic)
-            arm, reading, hold_rad, moving = (setup.arm, setup.reading, setup.hold_rad,
-                                              setup.moving)
+            reading, hold_rad, moving = setup.reading, setup.hold_rad, setup.moving
+            arm = _with_hysteresis(setup.arm, hysteresis)
             out_dir = prepare_out(out)
             names = arm.joint_names
             free_list = None
             if free:
                 free_list = [e for item in free for e in item.split(",") if e.strip()]
-            arm = _with_hysteresis(arm, hysteresis)
             specs = free_parameters(arm, moving, free_list, hysteresis)
-            fit_logs, approach = _read_all(reading, logs)
-            held_logs, held_approach = _read_all(reading, holdout or [])
+            (fit_logs, approach), (held_logs, held_approach) = (
+                _read_all(reading, logs), _read_all(reading, holdout or []))
             sub = check_work(fit_logs + held_logs, substeps, fit_mod.default_substeps)
             thinned = decimated(fit_logs + held_logs)
             check_commands_change(fit_logs, moving, names)
@@ -177,7 +174,7 @@ def register(app: typer.Typer) -> None:
 
 
 def _read_all(reading, args: list[str]) -> tuple[list, list]:
-    """The logs of ``args`` and the direction of approach of each (braid states)."""
+    """The logs of ``args`` and the angle path that led to each (braid states)."""
     pairs = [reading.read_with_approach(a) for a in args]
     return [p[0] for p in pairs], [p[1] for p in pairs]
 

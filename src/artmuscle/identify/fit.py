@@ -266,7 +266,7 @@ def evaluate(base: Arm, structure: Structure, values: np.ndarray,
              logs: Sequence[MotionLog], hold_rad: dict[int, float] | None = None,
              approach: Sequence[np.ndarray] | None = None) -> tuple[FileResult, ...]:
     """Simulate each log with ``values`` and score it (fit percent, RMS) on its window
-    (``approach``: per log, the joints' directions of approach, for the braid states)."""
+    (``approach``: per log, the angle path before it, for the braid states)."""
     if not logs:
         return ()
     data = prepare_data(base, logs, structure.moving, hold_rad, approach)
@@ -284,7 +284,7 @@ def predict(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...], *,
     ``arm``'s own command delay and sensor offsets apply (a robot written by
     :func:`artmuscle.identify.report.fitted_config`); the joints not in ``moving`` are held
     (``hold_rad``, default the logged mean). With braid hysteresis (``[hysteresis]``) its
-    states start from each log's direction of approach (``approach``, as given to
+    states start from the angle path before each log (``approach``, as given to
     :func:`identify`). This is the simulation the fit scored, so a fitted robot predicts the
     fitted windows at the fit's own fit percent.
 
@@ -359,9 +359,9 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         max_relative_std: identifiability threshold on std / scale.
         seed: random seed of the extra starting points.
         progress: called with the LM step count as the fit advances (a progress bar).
-        approach, holdout_approach: per fitted / held-out log, the direction of approach of
-            each joint ``(n,)`` (:func:`artmuscle.identify.model.approach_direction`): where
-            the braid states start when the model has hysteresis (default: virgin, 0).
+        approach, holdout_approach: per fitted / held-out log, the angle path ``(H, n)``
+            that led to its start (:func:`artmuscle.identify.model.approach_path`): the braid
+            states start after it when the model has hysteresis (default: virgin, 0).
 
     Returns:
         :class:`Identification`.

@@ -44,7 +44,7 @@ class Structure:
         valve_law: ``"volume"`` (``wn = 2 pi fv / V``, 3.3) or ``"constant"`` ``wn``.
         substeps: RK4 steps per log sample.
         hysteresis: the model has the braid element (its ``2n`` states ``z`` start at each
-            log's ``FitData.z0``).
+            log's approach path, :func:`braid_states_after`).
     """
 
     moving: tuple[int, ...]
@@ -65,8 +65,8 @@ class FitData(eqx.Module):
         y_rad: ``(F, N, m)`` measured angles of the ``m`` moving joints.
         mask: ``(F, N)`` 1 on real samples, 0 on padding.
         dt_s: ``(F,)`` sampling periods.
-        z0: ``(F, 2n)`` initial braid states (``+-1``: saturated by the direction of approach,
-            0: virgin), used when the model has hysteresis.
+        approach_q_rad: ``(F, H, n)`` the angle path before each log (:func:`approach_path`,
+            padded): its braid states start at :func:`braid_states_after` of it.
     """
 
     q0_rad: Array
@@ -77,7 +77,7 @@ class FitData(eqx.Module):
     y_rad: Array
     mask: Array
     dt_s: Array
-    z0: Array
+    approach_q_rad: Array
 
 
 def has_hysteresis(arm: Arm, specs: Sequence[ParamSpec]) -> bool:
@@ -206,10 +206,11 @@ def delayed_commands(u_pa: Array, delay_s: Array, dt_s: Array) -> Array:
 
 def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Array,
                   p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array,
-                  z0: Array | None = None) -> Array:
+                  approach_q_rad: Array | None = None) -> Array:
     """Simulated measured angles ``(N, m)`` of the moving joints for one log (RK4 of
     ``model.dynamics``; ``model`` from :func:`apply_parameters`, its held joints start, and
-    stay, at ``held_q_rad``; with hysteresis its braid states start at ``z0`` ``(2n,)``)."""
+    stay, at ``held_q_rad``; with hysteresis its braid states start after the angle path
+    ``approach_q_rad`` ``(H, n)``, :func:`braid_states_after`, virgin without one)."""
     n = model.n_joints
     mov = np.array(structure.moving)
     is_moving = np.isin(np.arange(n), mov)
@@ -218,7 +219,8 @@ def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Ar
     dq_init = jnp.where(is_moving, dq0_rad_s, 0.0)
     parts = [q_init, dq_init, p0_pa, jnp.zeros(2 * n)]
     if structure.hysteresis:
-        parts.append(jnp.zeros(2 * n) if z0 is None else z0)
+        parts.append(jnp.zeros(2 * n) if approach_q_rad is None
+                     else braid_states_after(model, approach_q_rad))
     x0 = jnp.concatenate(parts)
     ud = delayed_commands(u_pa, imp.command_delay_s, dt_s)
     h = dt_s / structure.substeps
@@ -236,10 +238,10 @@ def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Ar
 def simulate_outputs(base: Arm, structure: Structure, values: Array, data: FitData) -> Array:
     """Simulated angles ``(F, N, m)`` of every log for physical parameter ``values`` ``(p,)``."""
     model = apply_parameters(base, structure, values)
-    return jax.vmap(lambda q0, dq0, p0, hq, u, dt, z0: simulate_file(
-        model, structure, q0, dq0, p0, hq, u, dt, z0))(
+    return jax.vmap(lambda q0, dq0, p0, hq, u, dt, path: simulate_file(
+        model, structure, q0, dq0, p0, hq, u, dt, path))(
         data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s,
-        data.z0)
+        data.approach_q_rad)
 
 
 
@@ -254,41 +256,61 @@ def _initial_rate(log: MotionLog, i: int) -> float:
     return float(np.polyfit(t, log.q_rad[:k, i], 1)[0])
 
 
-def approach_direction(t_s: np.ndarray, q_rad: np.ndarray, t0_s: float,
-                       min_move_rad: float = 0.05) -> np.ndarray:
-    """The direction from which each joint came to its angle at ``t0_s`` ``(n,)``: +1 from
-    below, -1 from above, 0 when it never moved by ``min_move_rad`` before (or has no angle).
+def approach_path(t_s: np.ndarray, q_rad: np.ndarray, t0_s: float, path_rad: float = 0.5,
+                  step_rad: float = 2.0e-3, max_points: int = 1000) -> np.ndarray:
+    """The angle path ``(H, n)`` that brought the joints to their angles at ``t0_s``: the
+    history the braid states of a window start from (:func:`braid_states_after`).
 
     Args:
-        t_s: ``(N,)`` times of a log, s.
-        q_rad: ``(N, n)`` its angles (NaN columns: no angle), rad.
-        t0_s: the start of a window, s; only samples before it are read.
-        min_move_rad: the smallest departure that counts as a motion, rad.
+        t_s: ``(N,)`` times of the whole log, s.
+        q_rad: ``(N, n)`` its angles (NaN columns, joints without an angle, stay constant).
+        t0_s: the window's start, s; only samples before it are read.
+        path_rad: how far back: the last stretch of this many rad of travel (summed over the
+            joints). Longer ago the braid has forgotten (``R dq / l0`` of 0.5 rad is dozens of
+            yield contractions).
+        step_rad: a point is kept when a joint has moved this far from the last one kept
+            (sensor noise at rest stays out).
+        max_points: at most this many points (the latest).
 
-    The braid states of a window then start saturated, ``z0 = sgn(deps/dt)`` of that motion
-    (:func:`initial_braid_states`): the joint settled with its friction fully developed.
+    Returns:
+        The kept angles, oldest first, ending at the last sample before ``t0_s``; one row (no
+        motion) when nothing precedes the window.
     """
     before = np.asarray(t_s) < t0_s
-    q = np.asarray(q_rad)[before]
-    out = np.zeros(q_rad.shape[1])
+    q = np.nan_to_num(np.asarray(q_rad, dtype=float)[before])
     if q.shape[0] == 0:
-        return out
-    for i in range(q.shape[1]):
-        col = q[:, i]
-        if not np.all(np.isfinite(col)):
-            continue
-        far = np.flatnonzero(np.abs(col - col[-1]) > min_move_rad)
-        if far.size:
-            out[i] = float(np.sign(col[-1] - col[far[-1]]))
-    return out
+        return np.zeros((1, np.asarray(q_rad).shape[1]))
+    kept = [q[0]]
+    for row in q[1:]:
+        if np.max(np.abs(row - kept[-1])) >= step_rad:
+            kept.append(row)
+    if np.any(kept[-1] != q[-1]):
+        kept.append(q[-1])
+    path = np.stack(kept)
+    # the travel of the kept points (noise at rest is not travel), latest first
+    travel = np.concatenate([[0.0], np.cumsum(np.sum(np.abs(np.diff(path[::-1], axis=0)),
+                                                      axis=1))])
+    keep = min(int(np.searchsorted(travel, path_rad, side="right")) + 1, max_points)
+    return path[-keep:]
 
 
-def initial_braid_states(arm: Arm, q_rad: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """``z0 = sgn(deps_i/dt)`` ``(2n,)`` of a motion in ``direction`` ``(n,)`` at ``q_rad``
-    ``(n,)`` (agonist +1 and antagonist -1 after a rise of the joint angle)."""
-    rates = np.asarray(arm.contraction_rates(jnp.asarray(q_rad, dtype=float),
-                                             jnp.asarray(direction, dtype=float)))
-    return np.sign(rates)
+def braid_states_after(model: Arm, path_q_rad: Array, substeps: int = 4) -> Array:
+    """Braid states ``z`` ``(2n,)`` after the angle path ``(H, n)`` from the virgin state
+    (``z = 0``): the Bouc-Wen rate of ``model``'s braid integrated along the contraction
+    increments of each step of the path (``substeps`` explicit steps each, ``z`` kept in
+    [-1, 1]). The same function in the fit and in ``predict``, so both start a window alike."""
+    braid = model.imperfections.braid
+    n = model.n_joints
+
+    def body(z: Array, seg: tuple[Array, Array]) -> tuple[Array, None]:
+        q_a, q_b = seg
+        de = model.contraction_rates(0.5 * (q_a + q_b), q_b - q_a) / substeps
+        for _ in range(substeps):
+            z = jnp.clip(z + braid.rate(z, de), -1.0, 1.0)
+        return z, None
+
+    z, _ = jax.lax.scan(body, jnp.zeros(2 * n), (path_q_rad[:-1], path_q_rad[1:]))
+    return z
 
 
 def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
@@ -303,8 +325,8 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
             required).
         hold_rad: ``{joint index: angle}`` for held joints; a held joint without one is held
             at the mean of its logged angle.
-        approach: per log, the direction of approach of each joint ``(n,)``
-            (:func:`approach_direction`; default 0: the braid starts virgin).
+        approach: per log, the angle path ``(H, n)`` before it (:func:`approach_path`;
+            default: none, the braid starts virgin).
 
     Raises:
         InputError: a required signal is missing.
@@ -345,15 +367,23 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         y = log.q_rad[:, list(moving)]
         y_pad = np.concatenate([y, np.repeat(y[-1:], pad, axis=0)])
         mask = np.concatenate([np.ones(log.n_samples), np.zeros(pad)])
-        d = np.zeros(n) if approach is None else np.asarray(approach[len(rows)], dtype=float)
-        z0 = initial_braid_states(arm, q0, np.where(np.isin(np.arange(n), moving), d, 0.0))
-        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s, z0))
+        path = (q0[None] if approach is None
+                else np.asarray(approach[len(rows)], dtype=float).reshape(-1, n))
+        path = np.where(np.isin(np.arange(n), moving), path, held)  # held joints: no motion
+        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s, path))
     cols = list(zip(*rows, strict=True))
     return FitData(q0_rad=jnp.asarray(np.stack(cols[0])), dq0_rad_s=jnp.asarray(np.stack(cols[1])),
                    p0_pa=jnp.asarray(np.stack(cols[2])), held_q_rad=jnp.asarray(np.stack(cols[3])),
                    u_pa=jnp.asarray(np.stack(cols[4])), y_rad=jnp.asarray(np.stack(cols[5])),
                    mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])),
-                   z0=jnp.asarray(np.stack(cols[8])))
+                   approach_q_rad=jnp.asarray(_stack_paths(cols[8])))
+
+
+def _stack_paths(paths: Sequence[np.ndarray]) -> np.ndarray:
+    """Paths ``(H_f, n)`` padded to ``(F, H, n)`` by repeating their last point (no motion)."""
+    h = max(p.shape[0] for p in paths)
+    return np.stack([np.concatenate([p, np.repeat(p[-1:], h - p.shape[0], axis=0)])
+                     for p in paths])
 
 
 def default_substeps(dt_s: float, max_step_s: float = 0.0101) -> int:

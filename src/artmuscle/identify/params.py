@@ -26,7 +26,7 @@ kind                           meaning (model term)                             
 =============================  =====================================================  =========
 
 A ``hysteresis.*`` parameter switches the braid element on (its states ``z`` start at the
-direction of approach of each log, :func:`artmuscle.identify.model.approach_direction`); a
+angle path that led to each log, :func:`artmuscle.identify.model.approach_path`); a
 base robot with ``[hysteresis]`` has the three in its default free set.
 
 Inside the fit each parameter is ``value = clip(start + scale * theta, lower, upper)`` with
