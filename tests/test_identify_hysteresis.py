@@ -80,11 +80,12 @@ def test_the_braid_starts_from_the_path_that_led_to_the_window():
 
 
 # ----------------------------------------------------------------------------- synthetic
-def _steps(n: int = 500) -> np.ndarray:
-    """Elbow up at 0.5 s, down at 2.5 s (sum 4.2 bar), shoulder at 1.5 / 1.5 bar."""
+def _steps(n: int = 700) -> np.ndarray:
+    """Elbow settling for 2.5 s, up at 2.5 s, down at 4.5 s (sum 4.2 bar); shoulder at
+    1.5 / 1.5 bar."""
     pdes = np.tile([1.5e5, 1.5e5, 1.1e5, 3.1e5], (n, 1))
-    pdes[50:, 2:] = [3.1e5, 1.1e5]
-    pdes[250:, 2:] = [1.6e5, 2.6e5]
+    pdes[250:, 2:] = [3.1e5, 1.1e5]
+    pdes[450:, 2:] = [1.6e5, 2.6e5]
     return pdes
 
 
@@ -116,14 +117,17 @@ def test_synthetic_recovery_with_hysteresis_on(tmp_path):
     data["valve"]["flow_constant_cm3_s"] *= 0.8
     truth = to_arm(parse_robot(data))
     pdes = _steps()
-    logs = []
+    logs, paths = [], []
     for seed in (0, 1):
         path = tmp_path / f"steps{seed}.csv"
         write_native_log(path, 0.01 * np.arange(len(pdes)), _simulate(truth, pdes, 2, seed),
                          pdes)
-        logs.append(read_log(str(path), 2))
+        whole = read_log(str(path), 2)
+        logs.append(read_log(f"{path}@2.0:6.99", 2))  # from rest, after the settling
+        paths.append(approach_path(whole.t_s, whole.q_rad, 2.0))
     specs = free_parameters(base, (1,), FREE)
-    res = identify(base, logs, (1,), specs, hold_rad={0: 0.0}, n_starts=1, max_steps=40)
+    res = identify(base, logs, (1,), specs, hold_rad={0: 0.0}, n_starts=1, max_steps=40,
+                   approach=paths)
     want = {"elbow.damping_nms_rad": 0.64, "elbow.k": 1.2 * 1.2,
             "valve.flow_constant_m3_s": 0.8 * 380e-6, "delay_s": 0.02,
             "hysteresis.dry_force_n": 9.6, "hysteresis.force_per_pa": 3.2 / PA_PER_BAR,
@@ -173,9 +177,9 @@ def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
     pdes = _steps()
     path = tmp_path / "steps.csv"
     write_native_log(path, 0.01 * np.arange(len(pdes)), _simulate(base, pdes, 2, 0), pdes)
-    fit, _ = _round_trip(tmp_path, [f"{path}@2.0:4.99"], [],
+    fit, _ = _round_trip(tmp_path, [f"{path}@3.5:6.99"], [],
                          "damping_nms_rad,delay_s,hysteresis.dry_force_n")
-    assert fit["fit_percent"][f"{path}@2.0:4.99"] > 90.0
+    assert fit["fit_percent"][f"{path}@3.5:6.99"] > 90.0
 
 
 @pytest.mark.slow(minutes=2)
