@@ -23,7 +23,7 @@ MAX_TOML_BYTES = 1_000_000
 MAX_KEY_DEPTH = 32
 
 #: Embedded descriptions that are arms (the bender has its own loader in ``artmuscle.model.eap``).
-_ARM_NAMES = ("thesis_arm_2dof", "author_code_2dof", "thesis_arm_7dof")
+_ARM_NAMES = ("thesis_arm_2dof", "author_code_2dof", "thesis_arm_7dof", "thesis_arm_2dof_lab")
 
 
 def embedded_robots() -> tuple[str, ...]:
