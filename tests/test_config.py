@@ -17,7 +17,9 @@ def embedded_toml(name: str) -> str:
 @pytest.mark.parametrize("name", embedded_robots())
 def test_embedded_robots_load(name):
     arm = load_robot(name)
-    assert arm.nx == 6 * arm.n_joints
+    braid = arm.imperfections is not None and arm.imperfections.braid is not None
+    assert braid == (name == "thesis_arm_2dof_lab")  # hysteresis only in the identified one
+    assert arm.nx == (8 if braid else 6) * arm.n_joints
     assert arm.pressure_max_pa == pytest.approx(5e5)
 
 

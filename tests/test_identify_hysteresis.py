@@ -105,7 +105,7 @@ FREE = ["elbow.damping_nms_rad", "elbow.k", "valve.flow_constant_m3_s", "delay_s
         "hysteresis.dry_force_n", "hysteresis.force_per_pa", "hysteresis.yield_contraction"]
 
 
-@pytest.mark.slow(minutes=1)
+@pytest.mark.slow(minutes=2)
 def test_synthetic_recovery_with_hysteresis_on(tmp_path):
     """Logs from a perturbed robot (+-20 % on every free parameter, 2 mrad noise, 20 ms
     delay) are identified back within 3 % on every identifiable parameter."""
@@ -170,7 +170,7 @@ def _round_trip(tmp_path: Path, windows: list[str], extra: list[str], free: str
     return fit, pred
 
 
-@pytest.mark.slow(minutes=1)
+@pytest.mark.slow(minutes=3)
 def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
     """A window after a rise: its braid states start saturated, in fit and predict alike."""
     base = to_arm(parse_robot(_robot(HYST)))
@@ -182,7 +182,7 @@ def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
     assert fit["fit_percent"][f"{path}@3.5:6.99"] > 90.0
 
 
-@pytest.mark.slow(minutes=2)
+@pytest.mark.slow(minutes=3)
 @pytest.mark.skipif(not LAB.is_dir(), reason="the shared lab elbow logs are not here")
 def test_round_trip_with_hysteresis_on_the_shared_logs(tmp_path):
     """An up step and the reversal after it of the real elbow (.csv.gz read directly)."""

@@ -145,3 +145,26 @@ def test_identify_then_predict_gives_the_same_fit_on_the_real_elbow(tmp_path):
         "valve.flow_constant_m3_s,delay_s")
     assert fit["fit_percent"][win] > 90.0
     assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)
+
+
+# ----------------------------------------------------------------------------- lab robot
+SHARED = Path("/work/shared/data/lab_elbow")
+#: thesis_arm_2dof_lab on the shared windows it was not trained on (docs/identification.md).
+LAB_HELD_OUT = {"simwithinitpres2step.csv.gz@183.3:187.8": 92.37,
+                "simwithinitpres2step.csv.gz@237:241.5": 92.98,
+                "simwithinitpres4step.csv.gz@27.6:32.1": 94.56,
+                "simwithinitpres4step.csv.gz@52.4:56.9": 93.77}
+
+
+@pytest.mark.slow(minutes=1)
+@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared lab elbow logs are not here")
+def test_the_lab_robot_predicts_its_held_out_logs_as_documented():
+    arm = load_robot("thesis_arm_2dof_lab")
+    assert arm.imperfections.braid is not None  # identified with hysteresis on
+    windows = [str(SHARED / w) for w in LAB_HELD_OUT]
+    r = CliRunner().invoke(app, ["predict", *windows, "--robot", "thesis_arm_2dof_lab",
+                                 *ELBOW, *LAB_ARGS, "--json"])
+    assert r.exit_code == 0, r.output
+    got = _json(r)["fit_percent"]
+    for w, want in LAB_HELD_OUT.items():
+        assert got[str(SHARED / w)] == pytest.approx(want, abs=0.05), w
