@@ -235,16 +235,18 @@ class LogReading:
         _check_window(log, src.t0_s, src.t1_s)
         return log
 
-    def read_with_approach(self, arg: str) -> tuple[MotionLog, np.ndarray]:
+    def read_with_approach(self, arg: str, needed: bool = True
+                           ) -> tuple[MotionLog, np.ndarray]:
         """:meth:`read`, and the angle path ``(H, n)`` that led to the window's start (read
         from the log before the window; one row without one): where the braid hysteresis
-        states start (:func:`artmuscle.identify.model.approach_path`)."""
+        states start (:func:`artmuscle.identify.model.approach_path`). Not ``needed`` (a
+        model without hysteresis): the window's first angles only, nothing more is read."""
         from artmuscle.identify.model import approach_path
         from artmuscle.io.logs import parse_log_argument, read_log
 
         log = self.read(arg)
         src = parse_log_argument(arg)
-        if src.t0_s is None:
+        if src.t0_s is None or not needed:
             return log, np.nan_to_num(log.q_rad[:1])
         key = str(src.path.resolve())
         if key not in self._whole:

@@ -150,7 +150,7 @@ def register(app: typer.Typer) -> None:
                 free_list = [e for item in free for e in item.split(",") if e.strip()]
             specs = free_parameters(arm, moving, free_list, hysteresis)
             (fit_logs, approach), (held_logs, held_approach) = (
-                _read_all(reading, logs), _read_all(reading, holdout or []))
+                _read_all(reading, a, arm, specs) for a in (logs, holdout or []))
             sub = check_work(fit_logs + held_logs, substeps, fit_mod.default_substeps)
             thinned = decimated(fit_logs + held_logs)
             check_commands_change(fit_logs, moving, names)
@@ -173,9 +173,13 @@ def register(app: typer.Typer) -> None:
         run_command(go)
 
 
-def _read_all(reading, args: list[str]) -> tuple[list, list]:
-    """The logs of ``args`` and the angle path that led to each (braid states)."""
-    pairs = [reading.read_with_approach(a) for a in args]
+def _read_all(reading, args: list[str], arm, specs) -> tuple[list, list]:
+    """The logs of ``args`` and the angle path that led to each (the braid states' start,
+    read only when the fitted model has hysteresis)."""
+    from artmuscle.identify.model import has_hysteresis
+
+    hysteresis = has_hysteresis(arm, specs)
+    pairs = [reading.read_with_approach(a, hysteresis) for a in args]
     return [p[0] for p in pairs], [p[1] for p in pairs]
 
 

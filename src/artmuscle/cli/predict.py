@@ -94,7 +94,8 @@ def register(app: typer.Typer) -> None:
                                               setup.moving)
             out_dir = prepare_out(out)
             names = arm.joint_names
-            pairs = [reading.read_with_approach(a) for a in logs]
+            braid = arm.imperfections is not None and arm.imperfections.braid is not None
+            pairs = [reading.read_with_approach(a, braid) for a in logs]
             read = [p[0] for p in pairs]
             sub = check_work(read, substeps, fit_mod.default_substeps)
             thinned = decimated(read)
