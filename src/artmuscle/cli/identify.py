@@ -115,7 +115,7 @@ def register(app: typer.Typer) -> None:
         out: Path = OutOption,
         json_out: bool = JsonOption,
         starts: int = typer.Option(3, "--starts", help="Starting points solved at once."),
-        max_steps: int = typer.Option(60, "--max-steps", help="LM step limit."),
+        max_steps: int = typer.Option(100, "--max-steps", help="LM step limit."),
         substeps: int = SubstepsOption,
         max_relative_std: float = typer.Option(0.1, "--max-relative-std", help="A parameter "
                                                "whose std / scale exceeds this is reported "

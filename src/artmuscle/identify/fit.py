@@ -336,8 +336,8 @@ def identifiability(jac_rad: np.ndarray, residual_rad: np.ndarray, n_obs: int,
 
 def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
              specs: Sequence[ParamSpec], *, hold_rad: dict[int, float] | None = None,
-             holdout: Sequence[MotionLog] = (), n_starts: int = 3, max_steps: int = 60,
-             substeps: int | None = None, rtol: float = 1e-6, atol: float = 1e-9,
+             holdout: Sequence[MotionLog] = (), n_starts: int = 3, max_steps: int = 100,
+             substeps: int | None = None, rtol: float = 1e-4, atol: float = 1e-8,
              max_relative_std: float = 0.1, seed: int = 0,
              progress: Callable[[int], None] | None = None,
              approach: Sequence[np.ndarray] | None = None,
@@ -355,7 +355,10 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
             ~ N(0, 0.3^2), clipped to the bounds), all solved at once.
         max_steps: LM step limit per start.
         substeps: RK4 steps per sample (default: steps of at most about 10 ms).
-        rtol, atol: LM termination tolerances on theta (order one) and the residual.
+        rtol, atol: LM termination tolerances on theta (order one) and the residual. A step
+            of 1e-4 in theta is far below every parameter's standard deviation on real logs
+            (relative std >= 0.002 on the lab elbow); tighter (1e-6) took 69 LM steps there to
+            the same values to four digits, 1e-4 takes 60.
         max_relative_std: identifiability threshold on std / scale.
         seed: random seed of the extra starting points.
         progress: called with the LM step count as the fit advances (a progress bar).
