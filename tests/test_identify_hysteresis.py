@@ -18,6 +18,7 @@ from artmuscle.config.schema import parse_robot, to_arm
 from artmuscle.errors import ConfigError
 from artmuscle.identify import free_parameters, identify, read_log, write_native_log
 from artmuscle.identify.model import approach_path, braid_states_after
+from artmuscle.identify.report import summary
 from artmuscle.simulate import rollout
 from artmuscle.units import PA_PER_BAR
 
@@ -138,6 +139,18 @@ def test_synthetic_recovery_with_hysteresis_on(tmp_path):
     for name in identified:
         assert got[name] == pytest.approx(want[name], rel=0.03), name
     assert min(f.fit_percent for f in res.files) > 95.0
+    # the fit quality report: std from the covariance, correlations of the free parameters
+    doc = summary(res)
+    corr = np.array(doc["correlation"]["matrix"])
+    assert doc["correlation"]["parameters"] == FREE and corr.shape == (7, 7)
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-9)
+    np.testing.assert_allclose(corr, corr.T, atol=1e-9)
+    for spec, d in zip(specs, doc["identifiability"].values(), strict=True):
+        assert d["std"] == pytest.approx(d["relative_std"] * spec.scale)
+        assert d["at_bound"] == (d["value"] in (spec.lower, spec.upper))
+    # the dry and the pressure part of the braid friction act together on these steps
+    i, j = FREE.index("hysteresis.dry_force_n"), FREE.index("hysteresis.force_per_pa")
+    assert abs(corr[i, j]) > 0.9
 
 
 # ----------------------------------------------------------------------------- round trip
