@@ -4,7 +4,12 @@
         [--hold NAME=ANGLE_RAD] [--free PARAM,...] [--map SIGNAL=COLUMN ...]
         [--time-col COL | --time-col-of SIGNAL=COLUMN ...] [--time-unit s|ms|us|ns]
         [--max-samples N] [--topic /joint_states] [--holdout LOG.csv [--holdout LOG.csv ...]]
-        [--out DIR] [--json]
+        [--hysteresis | --no-hysteresis] [--out DIR] [--json]
+
+``--hysteresis`` fits the braid hysteresis element (``hysteresis.*`` free, written to the
+robot's ``[hysteresis]``; default when the base robot has one); each window's braid states
+start after the angle path of the log before it. A training log whose commands never change,
+and a window reaching outside its log, are refused with exit 2.
 
 ``--holdout`` takes one log per flag; a log right after ``--holdout LOG`` (which would be
 fitted as a training log) and a held-out log that is also trained on (same file, overlapping
@@ -18,7 +23,9 @@ Any log argument may end in ``@T0:T1`` (seconds, the log's own time) to use only
 With ``--json`` one document on stdout with the keys ``parameters`` (name -> SI value, null when
 unidentifiable), ``fit_percent`` and ``holdout_fit_percent`` (log argument -> %),
 ``rms_error_rad``, ``iterations``, ``robot_config`` (the written TOML, with ``--out``) and
-details (``identifiability``, ``unidentifiable``, ``hysteresis_caveat``, ``decimated``: log
+details (``identifiability``: per parameter value, bounds, ``at_bound``, ``std``,
+``relative_std``; ``correlation`` of the free parameters, ``converged``, ``unidentifiable``,
+``hysteresis``, ``hysteresis_caveat`` (null with hysteresis), ``decimated``: log
 argument -> factor and sample counts of the logs thinned to ``--max-samples``). With ``--out``:
 ``robot.toml`` (the fitted robot, every value as fitted together, ``[valve] delay_s`` and
 ``angle_offset_rad`` included: ``artmuscle predict --robot`` reproduces the fit),
