@@ -8,7 +8,9 @@
 Each log (window) is simulated from its measured initial state under its logged commands
 with the robot as described, its ``[valve] delay_s`` and ``[[joints]] angle_offset_rad``
 included, by the simulation ``identify`` fits with: the ``robot.toml`` that ``identify``
-writes predicts the windows it was fitted on at the fit's own fit percent. The logs are read
+writes predicts the windows it was fitted on at the fit's own fit percent. A robot with
+``[hysteresis]`` starts each window's braid states after the angle path of the log before the
+window, as ``identify`` does. The logs are read
 as by ``identify`` (same options). With ``--json`` one document on stdout with the keys
 ``fit_percent`` and ``rms_error_rad`` (log argument as given -> value), ``plots``, and
 ``robot``, ``moving_joints``, ``substeps``, ``decimated``. With ``--out``:
