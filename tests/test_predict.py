@@ -149,22 +149,32 @@ def test_identify_then_predict_gives_the_same_fit_on_the_real_elbow(tmp_path):
 
 # ----------------------------------------------------------------------------- lab robot
 SHARED = Path("/work/shared/data/lab_elbow")
-#: thesis_arm_2dof_lab on the shared windows it was not trained on (docs/identification.md).
-LAB_HELD_OUT = {"simwithinitpres2step.csv.gz@183.3:187.8": 92.37,
-                "simwithinitpres2step.csv.gz@237:241.5": 92.98,
-                "simwithinitpres4step.csv.gz@27.6:32.1": 94.56,
-                "simwithinitpres4step.csv.gz@52.4:56.9": 93.77}
+#: 0-57.5 s of simwithinitpres4step (examples/data/README.md): both of its held-out windows.
+LAB_PRES4 = REPO / "examples" / "data" / "lab_elbow_pres4step.csv.gz"
+#: thesis_arm_2dof_lab on windows it was not trained on (docs/identification.md), fit %.
+LAB_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 92.37,
+                (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 92.98,
+                (LAB_PRES4, "@27.6:32.1"): 94.56,
+                (LAB_PRES4, "@52.4:56.9"): 93.77}
 
 
-@pytest.mark.slow(minutes=1)
-@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared lab elbow logs are not here")
-def test_the_lab_robot_predicts_its_held_out_logs_as_documented():
-    arm = load_robot("thesis_arm_2dof_lab")
-    assert arm.imperfections.braid is not None  # identified with hysteresis on
-    windows = [str(SHARED / w) for w in LAB_HELD_OUT]
-    r = CliRunner().invoke(app, ["predict", *windows, "--robot", "thesis_arm_2dof_lab",
+def _lab_predict(path: Path) -> None:
+    cases = {f"{p}{w}": want for (p, w), want in LAB_HELD_OUT.items() if p == path}
+    r = CliRunner().invoke(app, ["predict", *cases, "--robot", "thesis_arm_2dof_lab",
                                  *ELBOW, *LAB_ARGS, "--json"])
     assert r.exit_code == 0, r.output
     got = _json(r)["fit_percent"]
-    for w, want in LAB_HELD_OUT.items():
-        assert got[str(SHARED / w)] == pytest.approx(want, abs=0.05), w
+    for w, want in cases.items():
+        assert got[w] == pytest.approx(want, abs=0.05), w
+
+
+def test_the_lab_robot_predicts_its_held_out_logs_as_documented():
+    """An up step and its reversal of the held-out simwithinitpres4step (a .csv.gz, the
+    braid states from the log before each window)."""
+    assert load_robot("thesis_arm_2dof_lab").imperfections.braid is not None
+    _lab_predict(LAB_PRES4)
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared lab elbow logs are not here")
+def test_the_lab_robot_predicts_the_shared_held_out_log_as_documented():
+    _lab_predict(SHARED / "simwithinitpres2step.csv.gz")
