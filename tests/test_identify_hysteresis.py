@@ -154,7 +154,7 @@ def test_synthetic_recovery_with_hysteresis_on(tmp_path):
 
 
 # ----------------------------------------------------------------------------- round trip
-LAB = Path("/work/shared/data/lab_elbow")
+LAB_PRES4 = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_pres4step.csv.gz"
 LAB_COLUMNS = {"q2_rad": "/joint_states/position[3]", "pdes3_bar": "/joint_states/effort[6]",
                "pdes4_bar": "/joint_states/effort[7]"}
 LAB_ARGS = [a for sig, col in LAB_COLUMNS.items()
@@ -196,10 +196,10 @@ def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
 
 
 @pytest.mark.slow(minutes=3)
-@pytest.mark.skipif(not LAB.is_dir(), reason="the shared lab elbow logs are not here")
 def test_round_trip_with_hysteresis_on_the_shared_logs(tmp_path):
-    """An up step and the reversal after it of the real elbow (.csv.gz read directly)."""
-    log = LAB / "simwithinitpres4step.csv.gz"
+    """An up step and the reversal after it of the real elbow: the first 57.5 s of the
+    shared simwithinitpres4step.csv.gz, copied to examples/data (.csv.gz read directly)."""
+    log = LAB_PRES4
     windows = [f"{log}@27.6:32.1", f"{log}@52.4:56.9"]
     _round_trip(tmp_path, windows, LAB_ARGS,
                 "damping_nms_rad,k,eps0_agonist,eps0_antagonist,angle_offset_rad=-1.5:1.5,"
