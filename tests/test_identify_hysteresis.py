@@ -216,6 +216,13 @@ def lab_log(tmp_path_factory) -> Path:
     return path
 
 
+def test_hysteresis_parameters_with_no_hysteresis_are_refused(lab_log):
+    r = CliRunner().invoke(app, ["identify", str(lab_log), *ELBOW, "--no-hysteresis",
+                                 "--free", "damping_nms_rad,hysteresis.dry_force_n", "--json"])
+    assert r.exit_code == 2, r.output
+    assert "--no-hysteresis" in r.output
+
+
 @pytest.mark.parametrize("window, match", [
     ("@1.0:9.0", "after the log's last sample"),
     ("@-5:1.0", "before the log's first sample"),

@@ -249,6 +249,9 @@ def free_parameters(arm: Arm, moving: tuple[int, ...], free: list[str] | None = 
         if "k" in jk and jk & {"k_agonist", "k_antagonist"}:
             raise InputError(f"--free: joint {names[j]!r}: give k or k_agonist/k_antagonist, "
                              f"not both")
+    if hysteresis is False and kinds & set(HYSTERESIS_KINDS):
+        raise InputError("--free names hysteresis.* parameters but --no-hysteresis switches "
+                         "the braid element off; drop one of them")
     if not specs:
         raise InputError("--free: no parameters to fit")
     return tuple(specs)
