@@ -183,7 +183,7 @@ def _round_trip(tmp_path: Path, windows: list[str], extra: list[str], free: str
     return fit, pred
 
 
-@pytest.mark.slow(minutes=3)
+@pytest.mark.slow(minutes=2)
 def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
     """A window after a rise: its braid states start saturated, in fit and predict alike."""
     base = to_arm(parse_robot(_robot(HYST)))
@@ -195,7 +195,7 @@ def test_round_trip_with_hysteresis_on_a_synthetic_log(tmp_path):
     assert fit["fit_percent"][f"{path}@3.5:6.99"] > 90.0
 
 
-@pytest.mark.slow(minutes=3)
+@pytest.mark.slow(minutes=2)
 def test_round_trip_with_hysteresis_on_the_shared_logs(tmp_path):
     """An up step and the reversal after it of the real elbow: the first 57.5 s of the
     shared simwithinitpres4step.csv.gz, copied to examples/data (.csv.gz read directly)."""
