@@ -4,7 +4,12 @@
         [--hold NAME=ANGLE_RAD] [--free PARAM,...] [--map SIGNAL=COLUMN ...]
         [--time-col COL | --time-col-of SIGNAL=COLUMN ...] [--time-unit s|ms|us|ns]
         [--max-samples N] [--topic /joint_states] [--holdout LOG.csv [--holdout LOG.csv ...]]
-        [--out DIR] [--json]
+        [--hysteresis | --no-hysteresis] [--out DIR] [--json]
+
+``--hysteresis`` fits the braid hysteresis element (``hysteresis.*`` free, written to the
+robot's ``[hysteresis]``; default when the base robot has one); each window's braid states
+start after the angle path of the log before it. A training log whose commands never change,
+and a window reaching outside its log, are refused with exit 2.
 
 ``--holdout`` takes one log per flag; a log right after ``--holdout LOG`` (which would be
 fitted as a training log) and a held-out log that is also trained on (same file, overlapping
@@ -18,7 +23,9 @@ Any log argument may end in ``@T0:T1`` (seconds, the log's own time) to use only
 With ``--json`` one document on stdout with the keys ``parameters`` (name -> SI value, null when
 unidentifiable), ``fit_percent`` and ``holdout_fit_percent`` (log argument -> %),
 ``rms_error_rad``, ``iterations``, ``robot_config`` (the written TOML, with ``--out``) and
-details (``identifiability``, ``unidentifiable``, ``hysteresis_caveat``, ``decimated``: log
+details (``identifiability``: per parameter value, bounds, ``at_bound``, ``std``,
+``relative_std``; ``correlation`` of the free parameters, ``converged``, ``unidentifiable``,
+``hysteresis``, ``hysteresis_caveat`` (null with hysteresis), ``decimated``: log
 argument -> factor and sample counts of the logs thinned to ``--max-samples``). With ``--out``:
 ``robot.toml`` (the fitted robot, every value as fitted together, ``[valve] delay_s`` and
 ``angle_offset_rad`` included: ``artmuscle predict --robot`` reproduces the fit),
@@ -46,6 +53,7 @@ from artmuscle.cli._common import (
 from artmuscle.cli._logs import (
     MAX_RK4_STEPS,
     HoldOption,
+    HysteresisOption,
     JointOption,
     MapOption,
     MaxSamplesOption,
@@ -55,12 +63,12 @@ from artmuscle.cli._logs import (
     TimeColOption,
     TimeUnitOption,
     TopicOption,
+    check_commands_change,
     check_disjoint,
     check_holdout_tokens,
     check_work,
     decimated,
     log_setup,
-    warn_constant,
 )
 
 __all__ = ["MAX_RK4_STEPS", "check_work", "register"]
@@ -114,12 +122,13 @@ def register(app: typer.Typer) -> None:
         out: Path = OutOption,
         json_out: bool = JsonOption,
         starts: int = typer.Option(3, "--starts", help="Starting points solved at once."),
-        max_steps: int = typer.Option(60, "--max-steps", help="LM step limit."),
+        max_steps: int = typer.Option(100, "--max-steps", help="LM step limit."),
         substeps: int = SubstepsOption,
         max_relative_std: float = typer.Option(0.1, "--max-relative-std", help="A parameter "
                                                "whose std / scale exceeds this is reported "
                                                "unidentifiable."),
         seed: int = typer.Option(0, "--seed", help="Seed of the extra starting points."),
+        hysteresis: bool = HysteresisOption,
     ) -> None:
         """Fit model parameters to logged motion by simulation error; predict held-out logs."""
 
@@ -139,23 +148,24 @@ def register(app: typer.Typer) -> None:
             cfg = robot_config(robot)
             setup = log_setup(robot, joint, hold, mapping, time_col, time_col_of, time_unit,
                               max_samples, topic)
-            arm, reading, hold_rad, moving = (setup.arm, setup.reading, setup.hold_rad,
-                                              setup.moving)
+            reading, hold_rad, moving = setup.reading, setup.hold_rad, setup.moving
+            arm = _with_hysteresis(setup.arm, hysteresis)
             out_dir = prepare_out(out)
             names = arm.joint_names
             free_list = None
             if free:
                 free_list = [e for item in free for e in item.split(",") if e.strip()]
-            specs = free_parameters(arm, moving, free_list)
-            fit_logs = [reading.read(a) for a in logs]
-            held_logs = [reading.read(a) for a in holdout or []]
+            specs = free_parameters(arm, moving, free_list, hysteresis)
+            (fit_logs, approach), (held_logs, held_approach) = (
+                _read_all(reading, a, arm, specs) for a in (logs, holdout or []))
             sub = check_work(fit_logs + held_logs, substeps, fit_mod.default_substeps)
             thinned = decimated(fit_logs + held_logs)
-            warn_constant(fit_logs, moving, names)
+            check_commands_change(fit_logs, moving, names)
             res = _fit_with_progress(
                 arm, fit_logs, moving, specs, transient=json_out, hold_rad=hold_rad,
                 holdout=held_logs, n_starts=starts, max_steps=max_steps, substeps=sub,
-                max_relative_std=max_relative_std, seed=seed)
+                max_relative_std=max_relative_std, seed=seed, approach=approach,
+                holdout_approach=held_approach)
             doc = _write_outputs(cfg, res, out_dir, robot, tuple(names[i] for i in moving))
             doc["decimated"] = thinned
             if out_dir is not None:
@@ -168,6 +178,28 @@ def register(app: typer.Typer) -> None:
                 _print_table(doc)
 
         run_command(go)
+
+
+def _read_all(reading, args: list[str], arm, specs) -> tuple[list, list]:
+    """The logs of ``args`` and the angle path that led to each (the braid states' start,
+    read only when the fitted model has hysteresis)."""
+    from artmuscle.identify.model import has_hysteresis
+
+    hysteresis = has_hysteresis(arm, specs)
+    pairs = [reading.read_with_approach(a, hysteresis) for a in args]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def _with_hysteresis(arm, hysteresis: bool | None):
+    """``arm`` with the braid element switched on (``--hysteresis``) or off
+    (``--no-hysteresis``); unchanged when not given."""
+    from artmuscle.identify.model import base_braid
+
+    if hysteresis is None:
+        return arm
+    if hysteresis:
+        return arm.with_imperfections(braid=base_braid(arm))
+    return arm if arm.imperfections is None else arm.with_imperfections(braid=None)
 
 
 def _write_outputs(cfg, res, out_dir: Path | None, robot: str,
@@ -205,7 +237,8 @@ def _warn_fit(doc: dict, converged: bool, max_relative_std: float) -> None:
     if not converged:
         err_console.print("[yellow]warning:[/] Levenberg-Marquardt stopped before "
                           "converging (raise --max-steps)", highlight=False)
-    err_console.print(f"[dim]{report.HYSTERESIS_CAVEAT}[/]", highlight=False)
+    if doc.get("hysteresis_caveat"):
+        err_console.print(f"[dim]{report.HYSTERESIS_CAVEAT}[/]", highlight=False)
 
 
 def _fit_with_progress(arm, fit_logs: list, moving: tuple[int, ...], specs: list, *,

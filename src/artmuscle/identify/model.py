@@ -27,9 +27,10 @@ import numpy as np
 from jaxtyping import Array
 
 from artmuscle.errors import InputError
-from artmuscle.identify.params import ParamSpec
+from artmuscle.identify.params import DEFAULT_YIELD_CONTRACTION, HYSTERESIS_KINDS, ParamSpec
 from artmuscle.io.logs import MotionLog
 from artmuscle.model.arm import Arm, rk4
+from artmuscle.model.imperfections import BraidFriction
 from artmuscle.model.valve import ValveParams
 
 
@@ -42,12 +43,15 @@ class Structure:
         specs: the free parameters.
         valve_law: ``"volume"`` (``wn = 2 pi fv / V``, 3.3) or ``"constant"`` ``wn``.
         substeps: RK4 steps per log sample.
+        hysteresis: the model has the braid element (its ``2n`` states ``z`` start at each
+            log's approach path, :func:`braid_states_after`).
     """
 
     moving: tuple[int, ...]
     specs: tuple[ParamSpec, ...]
     valve_law: str
     substeps: int
+    hysteresis: bool = False
 
 
 class FitData(eqx.Module):
@@ -61,6 +65,8 @@ class FitData(eqx.Module):
         y_rad: ``(F, N, m)`` measured angles of the ``m`` moving joints.
         mask: ``(F, N)`` 1 on real samples, 0 on padding.
         dt_s: ``(F,)`` sampling periods.
+        approach_q_rad: ``(F, H, n)`` the angle path before each log (:func:`approach_path`,
+            padded): its braid states start at :func:`braid_states_after` of it.
     """
 
     q0_rad: Array
@@ -71,6 +77,25 @@ class FitData(eqx.Module):
     y_rad: Array
     mask: Array
     dt_s: Array
+    approach_q_rad: Array
+
+
+def has_hysteresis(arm: Arm, specs: Sequence[ParamSpec]) -> bool:
+    """Whether the identified model has the braid element: the base robot has one, or a
+    ``hysteresis.*`` parameter is free."""
+    braid = None if arm.imperfections is None else arm.imperfections.braid
+    return braid is not None or any(s.kind in HYSTERESIS_KINDS for s in specs)
+
+
+def base_braid(arm: Arm) -> BraidFriction:
+    """The base robot's braid element, or a zero-force one of yield contraction
+    :data:`~artmuscle.identify.params.DEFAULT_YIELD_CONTRACTION` (a fit switching it on)."""
+    braid = None if arm.imperfections is None else arm.imperfections.braid
+    if braid is not None:
+        return braid
+    m = arm.n_muscles
+    return BraidFriction(dry_force_n=jnp.zeros(m), force_per_pa=jnp.zeros(m),
+                         yield_contraction=jnp.full(m, DEFAULT_YIELD_CONTRACTION))
 
 
 def default_valve_law(arm: Arm, specs: Sequence[ParamSpec]) -> str:
@@ -103,6 +128,7 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     offsets = (jnp.zeros(base.n_joints) if imp is None
                else jnp.broadcast_to(imp.angle_offset_rad, (base.n_joints,)))
     valve_value = None
+    braid = base_braid(base) if structure.hysteresis else None
     for i, s in enumerate(structure.specs):
         v = values[i]
         j = s.joint
@@ -129,12 +155,16 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
             valve_value = v
         elif s.kind == "delay_s":
             delay = v
+        elif s.kind in HYSTERESIS_KINDS:
+            field = s.kind.removeprefix("hysteresis.")
+            braid = eqx.tree_at(lambda b, f=field: getattr(b, f), braid,
+                                jnp.full(base.n_muscles, v))
     if valve_value is not None:
         arm = eqx.tree_at(lambda a: a.valve, arm,
                           _fitted_valve(base.valve, structure.valve_law, valve_value))
     held = tuple(j for j in range(base.n_joints) if j not in structure.moving)
     return arm.with_imperfections(command_delay_s=delay, angle_offset_rad=offsets,
-                                  held_joints=held)
+                                  held_joints=held, braid=braid)
 
 
 def _fitted_valve(base: ValveParams, valve_law: str, value: Array) -> ValveParams:
@@ -175,17 +205,23 @@ def delayed_commands(u_pa: Array, delay_s: Array, dt_s: Array) -> Array:
 
 
 def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Array,
-                  p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array) -> Array:
+                  p0_pa: Array, held_q_rad: Array, u_pa: Array, dt_s: Array,
+                  approach_q_rad: Array | None = None) -> Array:
     """Simulated measured angles ``(N, m)`` of the moving joints for one log (RK4 of
     ``model.dynamics``; ``model`` from :func:`apply_parameters`, its held joints start, and
-    stay, at ``held_q_rad``)."""
+    stay, at ``held_q_rad``; with hysteresis its braid states start after the angle path
+    ``approach_q_rad`` ``(H, n)``, :func:`braid_states_after`, virgin without one)."""
     n = model.n_joints
     mov = np.array(structure.moving)
     is_moving = np.isin(np.arange(n), mov)
     imp = model.imperfections
     q_init = jnp.where(is_moving, q0_rad - imp.angle_offset_rad, held_q_rad)
     dq_init = jnp.where(is_moving, dq0_rad_s, 0.0)
-    x0 = jnp.concatenate([q_init, dq_init, p0_pa, jnp.zeros(2 * n)])
+    parts = [q_init, dq_init, p0_pa, jnp.zeros(2 * n)]
+    if structure.hysteresis:
+        parts.append(jnp.zeros(2 * n) if approach_q_rad is None
+                     else braid_states_after(model, approach_q_rad))
+    x0 = jnp.concatenate(parts)
     ud = delayed_commands(u_pa, imp.command_delay_s, dt_s)
     h = dt_s / structure.substeps
 
@@ -202,9 +238,10 @@ def simulate_file(model: Arm, structure: Structure, q0_rad: Array, dq0_rad_s: Ar
 def simulate_outputs(base: Arm, structure: Structure, values: Array, data: FitData) -> Array:
     """Simulated angles ``(F, N, m)`` of every log for physical parameter ``values`` ``(p,)``."""
     model = apply_parameters(base, structure, values)
-    return jax.vmap(lambda q0, dq0, p0, hq, u, dt: simulate_file(model, structure, q0, dq0, p0,
-                                                                 hq, u, dt))(
-        data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s)
+    return jax.vmap(lambda q0, dq0, p0, hq, u, dt, path: simulate_file(
+        model, structure, q0, dq0, p0, hq, u, dt, path))(
+        data.q0_rad, data.dq0_rad_s, data.p0_pa, data.held_q_rad, data.u_pa, data.dt_s,
+        data.approach_q_rad)
 
 
 
@@ -219,8 +256,66 @@ def _initial_rate(log: MotionLog, i: int) -> float:
     return float(np.polyfit(t, log.q_rad[:k, i], 1)[0])
 
 
+def approach_path(t_s: np.ndarray, q_rad: np.ndarray, t0_s: float, path_rad: float = 0.5,
+                  step_rad: float = 2.0e-3, max_points: int = 1000) -> np.ndarray:
+    """The angle path ``(H, n)`` that brought the joints to their angles at ``t0_s``: the
+    history the braid states of a window start from (:func:`braid_states_after`).
+
+    Args:
+        t_s: ``(N,)`` times of the whole log, s.
+        q_rad: ``(N, n)`` its angles (NaN columns, joints without an angle, stay constant).
+        t0_s: the window's start, s; only samples before it are read.
+        path_rad: how far back: the last stretch of this many rad of travel (summed over the
+            joints). Longer ago the braid has forgotten (``R dq / l0`` of 0.5 rad is dozens of
+            yield contractions).
+        step_rad: a point is kept when a joint has moved this far from the last one kept
+            (sensor noise at rest stays out).
+        max_points: at most this many points (the latest).
+
+    Returns:
+        The kept angles, oldest first, ending at the last sample before ``t0_s``; one row (no
+        motion) when nothing precedes the window.
+    """
+    before = np.asarray(t_s) < t0_s
+    q = np.nan_to_num(np.asarray(q_rad, dtype=float)[before])
+    if q.shape[0] == 0:
+        return np.zeros((1, np.asarray(q_rad).shape[1]))
+    kept = [q[0]]
+    for row in q[1:]:
+        if np.max(np.abs(row - kept[-1])) >= step_rad:
+            kept.append(row)
+    if np.any(kept[-1] != q[-1]):
+        kept.append(q[-1])
+    path = np.stack(kept)
+    # the travel of the kept points (noise at rest is not travel), latest first
+    travel = np.concatenate([[0.0], np.cumsum(np.sum(np.abs(np.diff(path[::-1], axis=0)),
+                                                      axis=1))])
+    keep = min(int(np.searchsorted(travel, path_rad, side="right")) + 1, max_points)
+    return path[-keep:]
+
+
+def braid_states_after(model: Arm, path_q_rad: Array, substeps: int = 4) -> Array:
+    """Braid states ``z`` ``(2n,)`` after the angle path ``(H, n)`` from the virgin state
+    (``z = 0``): the Bouc-Wen rate of ``model``'s braid integrated along the contraction
+    increments of each step of the path (``substeps`` explicit steps each, ``z`` kept in
+    [-1, 1]). The same function in the fit and in ``predict``, so both start a window alike."""
+    braid = model.imperfections.braid
+    n = model.n_joints
+
+    def body(z: Array, seg: tuple[Array, Array]) -> tuple[Array, None]:
+        q_a, q_b = seg
+        de = model.contraction_rates(0.5 * (q_a + q_b), q_b - q_a) / substeps
+        for _ in range(substeps):
+            z = jnp.clip(z + braid.rate(z, de), -1.0, 1.0)
+        return z, None
+
+    z, _ = jax.lax.scan(body, jnp.zeros(2 * n), (path_q_rad[:-1], path_q_rad[1:]))
+    return z
+
+
 def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
-                 hold_rad: dict[int, float] | None = None) -> FitData:
+                 hold_rad: dict[int, float] | None = None,
+                 approach: Sequence[np.ndarray] | None = None) -> FitData:
     """Stack logs into a :class:`FitData`, checking the signals the fit needs.
 
     Args:
@@ -230,6 +325,8 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
             required).
         hold_rad: ``{joint index: angle}`` for held joints; a held joint without one is held
             at the mean of its logged angle.
+        approach: per log, the angle path ``(H, n)`` before it (:func:`approach_path`;
+            default: none, the braid starts virgin).
 
     Raises:
         InputError: a required signal is missing.
@@ -270,12 +367,23 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         y = log.q_rad[:, list(moving)]
         y_pad = np.concatenate([y, np.repeat(y[-1:], pad, axis=0)])
         mask = np.concatenate([np.ones(log.n_samples), np.zeros(pad)])
-        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s))
+        path = (q0[None] if approach is None
+                else np.asarray(approach[len(rows)], dtype=float).reshape(-1, n))
+        path = np.where(np.isin(np.arange(n), moving), path, held)  # held joints: no motion
+        rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s, path))
     cols = list(zip(*rows, strict=True))
     return FitData(q0_rad=jnp.asarray(np.stack(cols[0])), dq0_rad_s=jnp.asarray(np.stack(cols[1])),
                    p0_pa=jnp.asarray(np.stack(cols[2])), held_q_rad=jnp.asarray(np.stack(cols[3])),
                    u_pa=jnp.asarray(np.stack(cols[4])), y_rad=jnp.asarray(np.stack(cols[5])),
-                   mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])))
+                   mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])),
+                   approach_q_rad=jnp.asarray(_stack_paths(cols[8])))
+
+
+def _stack_paths(paths: Sequence[np.ndarray]) -> np.ndarray:
+    """Paths ``(H_f, n)`` padded to ``(F, H, n)`` by repeating their last point (no motion)."""
+    h = max(p.shape[0] for p in paths)
+    return np.stack([np.concatenate([p, np.repeat(p[-1:], h - p.shape[0], axis=0)])
+                     for p in paths])
 
 
 def default_substeps(dt_s: float, max_step_s: float = 0.0101) -> int:
