@@ -379,3 +379,16 @@ def test_chunked_driver_matches_the_one_program_solve():
             np.testing.assert_array_equal(getattr(chunked, field), getattr(sol, field))
         assert int(sol.iterations) == int(chunked.iterations)
         assert sol.status == chunked.status
+
+
+def test_second_order_model_reaches_the_same_optimum_in_no_more_iterations(pendulum_solution):
+    ocp, sol = pendulum_solution
+    newton = ilqr.solve(ocp, 0.5 * jnp.ones((ocp.N, 1)), max_iter=200, second_order=True)
+    assert bool(newton.converged), newton.message
+    assert float(newton.cost) == pytest.approx(float(sol.cost), rel=1e-6)
+    assert int(newton.iterations) <= int(sol.iterations)
+    # on linear dynamics the adjoint-weighted curvature vanishes: the very same iterates
+    lq = _random_lq(0, bound=0.6)
+    a = ilqr.solve(lq, tol=1e-13)
+    b = ilqr.solve(lq, tol=1e-13, second_order=True)
+    np.testing.assert_allclose(b.us, a.us, atol=1e-12)

@@ -23,6 +23,8 @@ One iteration around the nominal ``(xs, us)`` (``xs (N+1, nx)``, ``us (N, nu)``)
    ``V_xx = Q_xx + K^T Q_uu K + K^T Q_ux + Q_ux^T K``, and the expected change
    ``dV(alpha) = alpha sum k^T Q_u + alpha^2 / 2 sum k^T Q_uu k``. A free block that is not
    positive definite fails the pass: ``mu`` grows and the pass is repeated.
+   With ``second_order`` the stage Hessians also get ``lam_{k+1}^T f_zz`` (the adjoint of
+   the rollout times the dynamics' curvature: Newton instead of Gauss-Newton).
 3. Forward pass (backtracking line search over ``alpha``):
    ``u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k))``, the full step first and, while the
    step is not acceptable, the next shorter one; a non-finite rollout costs ``inf``.
@@ -85,13 +87,14 @@ class ILQRSettings(eqx.Module):
     mu_converged: Array
     z_min: Array
     alphas: Array
+    second_order: bool = eqx.field(static=True)
 
     def __init__(self, max_iter: int = 100, *, tol: float = 1e-10, atol: float = 1e-12,
                  mu0: float = 1e-6, mu_min: float = 1e-6, mu_max: float = 1e10,
                  mu_factor: float = 1.6, mu_converged: float = 1e-5, z_min: float = 0.0,
                  alphas: ArrayLike | None = None, qp_iters: int = 6,
                  qp_line_search: int = 12, regularisation: str = "control",
-                 relinearise_last: bool = True):
+                 relinearise_last: bool = True, second_order: bool = False):
         self.max_iter = int(check_range("max_iter", max_iter, 0, None))
         self.qp_iters = int(check_range("qp_iters", qp_iters, 1, None))
         self.qp_line_search = int(check_range("qp_line_search", qp_line_search, 1, None))
@@ -103,6 +106,7 @@ class ILQRSettings(eqx.Module):
         # the linearisation and backward pass at the new point (half the work of a
         # one-iteration MPC tick); the returned gains are then those of the previous point
         self.relinearise_last = bool(relinearise_last)
+        self.second_order = bool(second_order)
         self.tol = jnp.asarray(check_range("tol", tol, 0.0, None), dtype=float)
         self.atol = jnp.asarray(check_range("atol", atol, 0.0, None), dtype=float)
         self.mu0 = jnp.asarray(check_range("mu0", mu0, 0.0, None), dtype=float)
@@ -323,7 +327,18 @@ def _finite_cost(J: Array, xs: Array) -> Array:
     return jnp.where(jnp.isfinite(J) & jnp.all(jnp.isfinite(xs)), J, jnp.inf)
 
 
-def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array) -> _Derivatives:
+def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array,
+               second_order: bool = False) -> _Derivatives:
+    """Derivatives along ``(xs, us)``; with ``second_order``, the dynamics' curvature too.
+
+    ``second_order`` adds to ``l_zz`` (``z = (x, u)``) the Hessian of ``lam_{k+1}^T f(z_k)``
+    with ``lam`` the adjoint of the rollout (``lam_N = lf_x``,
+    ``lam_k = l_x,k + fx_k^T lam_{k+1}``): the Hessian of the Lagrangian, which DDP's
+    ``V_x . f_zz`` term equals at a stationary point. Gauss-Newton iLQR drops it; where the
+    objective rewards speed (a terminal cost with a large gradient) it is the dominant
+    curvature, and without it the model is nearly linear along the step and the line search
+    creeps.
+    """
     nx = ocp.nx
 
     def running(z):
@@ -338,6 +353,18 @@ def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array) -> _Derivatives
     lzz = jax.vmap(jax.hessian(running))(z)
     vx = jax.grad(ocp.terminal_cost)(xs[-1])
     vxx = jax.hessian(ocp.terminal_cost)(xs[-1])
+    if second_order:
+        def adjoint(lam_next, inp):
+            fx_k, lx_k = inp
+            return lx_k + _mv(fx_k.T, lam_next), lam_next
+
+        _, lam_next = jax.lax.scan(adjoint, vx, (fx, lz[:, :nx]), reverse=True)
+
+        def weighted(zk, lam):
+            return lam @ dyn(zk[:nx], zk[nx:])
+
+        fzz = jax.vmap(jax.hessian(weighted))(z, lam_next)
+        lzz = lzz + 0.5 * (fzz + jnp.swapaxes(fzz, 1, 2))
     return _Derivatives(fx=fx, fu=fu, lx=lz[:, :nx], lu=lz[:, nx:], lxx=lzz[:, :nx, :nx],
                         luu=lzz[:, nx:, nx:], lux=lzz[:, nx:, :nx], vx=vx,
                         vxx=0.5 * (vxx + vxx.T))
@@ -510,7 +537,9 @@ def _iteration(ocp: OptimalControlProblem, st: ILQRSettings) -> Callable[[_State
         J = jnp.where(accept, J, s.cost)
 
         def refresh():
-            der = jax.lax.cond(accept, lambda: _linearise(ocp, xs, us), lambda: s.der)
+            der = jax.lax.cond(accept,
+                               lambda: _linearise(ocp, xs, us, st.second_order),
+                               lambda: s.der)
             bwd, mu_r, dmu_r = _backward_with_retries(ocp, st, der, us, s.bwd.k, mu, dmu,
                                                       zeros_bwd)
             return der, bwd, mu_r, dmu_r
@@ -582,8 +611,10 @@ _solve_jit = eqx.filter_jit(_solve_impl)
 _start_jit = eqx.filter_jit(_initial_state)
 _chunk_jit = eqx.filter_jit(_run_chunk)
 _finish_jit = eqx.filter_jit(_finish)
-#: Iterations per chunk when a progress callback is given (one host round-trip each).
+#: Iterations of the first chunk when a progress callback is given (one host round-trip
+#: each chunk); later chunks last about PROGRESS_PERIOD_S, s.
 PROGRESS_CHUNK = 5
+PROGRESS_PERIOD_S = 0.1
 
 
 def solve_traceable(ocp: OptimalControlProblem, us0: Float[Array, "N nu"],
@@ -626,17 +657,27 @@ class _CompileClock:
 
 def _run_driver(ocp: OptimalControlProblem, us0: np.ndarray, st: ILQRSettings,
                 callback: ProgressCallback | None) -> Solution:
-    """Run the solve's programs; between chunks, ``callback`` gets each new iteration."""
+    """Run the solve's programs; between chunks, ``callback`` gets each new iteration.
+
+    Without a callback the iterations run in one chunk. With one, the first chunk has
+    :data:`PROGRESS_CHUNK` iterations and the later ones as many as take about
+    :data:`PROGRESS_PERIOD_S` at the rate measured so far: the progress stays live while
+    the host round-trips (one per chunk) cost well under 1 % of the solve.
+    """
     s = _start_jit(ocp, us0, st)
     chunk = st.max_iter + 1 if callback is None else PROGRESS_CHUNK  # + 1: the first call
-    n_steps = np.asarray(chunk, dtype=np.int32)
     reported = -1
     while True:
-        s = _chunk_jit(ocp, st, s, n_steps)
+        t_chunk = time.perf_counter()
+        s = _chunk_jit(ocp, st, s, np.asarray(chunk, dtype=np.int32))
         if callback is not None:
             reported = _report(callback, s, reported)
         if callback is None or bool(s.done):
             break
+        # the rate of the last chunk (the first one's includes its compile: it only errs short)
+        per_it = (time.perf_counter() - t_chunk) / chunk
+        chunk = int(np.clip(PROGRESS_PERIOD_S / max(per_it, 1e-9), PROGRESS_CHUNK,
+                            st.max_iter + 1))
     return jax.block_until_ready(_finish_jit(s, st))
 
 
@@ -656,8 +697,8 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
           tol: float = 1e-10, atol: float = 1e-12, mu0: float = 1e-6, mu_min: float = 1e-6,
           mu_max: float = 1e10, mu_factor: float = 1.6, mu_converged: float = 1e-5,
           z_min: float = 0.0, alphas: ArrayLike | None = None, qp_iters: int = 6,
-          regularisation: str = "control", callback: ProgressCallback | None = None,
-          throw: bool = False) -> Solution:
+          regularisation: str = "control", second_order: bool = False,
+          callback: ProgressCallback | None = None, throw: bool = False) -> Solution:
     """Solve a box-constrained optimal-control problem by iLQR / control-limited DDP.
 
     See the module docstring for the algorithm (thesis 4.12-4.23; Tassa et al. 2012, 2014).
@@ -678,9 +719,15 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
             from the largest down; the first acceptable one is taken.
         qp_iters: projected-Newton iterations of each box QP (static).
         regularisation: ``"control"`` (``Q_uu + mu D``) or ``"state"`` (``V_xx + mu I``).
+        second_order: add the dynamics' curvature weighted by the rollout's adjoint
+            (``lam^T f_zz``, see :func:`_linearise`) to the cost Hessians: a Newton rather
+            than Gauss-Newton model (static; its program compiles longer and an iteration
+            costs some 2-5x more). For objectives that reward speed, where the Gauss-Newton
+            model is nearly flat along the step and the line search creeps.
         callback: ``callback(iteration, cost, mu, alpha)`` called for every iteration in
             order (for a progress display); iteration 0 is the guess. The iterations run
-            in compiled chunks of :data:`PROGRESS_CHUNK` and are reported after each chunk.
+            in compiled chunks (:data:`PROGRESS_CHUNK` first, then about
+            :data:`PROGRESS_PERIOD_S` each) and are reported after each chunk.
         throw: raise :class:`SolverError` if the solve did not converge (default: return the
             best iterate with ``converged=False`` and the reason in ``status``).
 
@@ -696,7 +743,7 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
     settings = ILQRSettings(max_iter, tol=tol, atol=atol, mu0=mu0, mu_min=mu_min,
                             mu_max=mu_max, mu_factor=mu_factor, mu_converged=mu_converged,
                             z_min=z_min, alphas=alphas, qp_iters=qp_iters,
-                            regularisation=regularisation)
+                            regularisation=regularisation, second_order=second_order)
     if us0 is None:
         us0 = default_guess(ocp)
     us0 = np.asarray(us0, dtype=ocp.x0.dtype)  # checked on the host: no eager programs

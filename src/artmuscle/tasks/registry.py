@@ -74,6 +74,8 @@ class TaskDef:
             (state-limit violation); None: the arm's own joint limits.
         cli_flags: the task-specific flags of ``artmuscle task`` it takes (besides the
             common ones): ``"--compare-pi"``, ``"--no-state-limits"``.
+        solver_options: options of :func:`artmuscle.ocp.ilqr.solve` this task is solved
+            with by default (``(("second_order", True),)``); the caller's options override them.
     """
 
     name: str
@@ -87,6 +89,7 @@ class TaskDef:
     summary: Ref | None = None
     limits_rad: tuple[float, float] | None = None
     cli_flags: tuple[str, ...] = field(default=())
+    solver_options: tuple[tuple[str, Any], ...] = field(default=())
 
     def build(self, arm: Arm, **kwargs: Any) -> Task:
         """The task on ``arm`` (``kwargs`` go to the factory)."""
@@ -184,7 +187,10 @@ register(TaskDef(
 register(TaskDef(
     "max-joint-speed", factory=_P + "max_joint_speed", metric=_M + "final_joint_speed",
     metric_name="joint_speed_rad_s", metric_unit="rad/s",
-    metric_help="speed |dq_j(T)| of the chosen joint", help="Maximum joint speed (thesis task 2)"))
+    metric_help="speed |dq_j(T)| of the chosen joint", help="Maximum joint speed (thesis task 2)",
+    # Newton, not Gauss-Newton: the speed objective's curvature is in the dynamics (iLQR
+    # crept 200 iterations, 1.5 short of the optimum; this converges in about 50)
+    solver_options=(("second_order", True),)))
 register(TaskDef(
     "max-ee-speed", factory=_P + "max_ee_speed", metric=_M + "final_ee_speed",
     metric_name="ee_speed_m_s", metric_unit="m/s", metric_help="|v_ee(T)|",

@@ -111,10 +111,11 @@ def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
             than ``tol |J|``); 1e-6 keeps the optimum to far better than the 0.1 % that
             separates seeds, without hundreds of creeping iterations on the speed tasks.
         callback: progress callback ``(iteration, cost, mu, alpha)``.
-        solver_options: forwarded to :func:`artmuscle.ocp.ilqr.solve`.
+        solver_options: forwarded to :func:`artmuscle.ocp.ilqr.solve`, over the task's
+            own defaults (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`).
     """
-    sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, tol=tol,
-                **solver_options)
+    options = {**dict(definition(task).solver_options), **solver_options}
+    sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, tol=tol, **options)
     return outcome_of(task, sol, seed=seed)
 
 
