@@ -1,7 +1,7 @@
 """Benchmark of :func:`artmuscle.ocp.ilqr.solve`: ms per iteration and compile time.
 
-Run: ``python benchmarks/bench_ilqr.py [--system synthetic|thesis_arm_2dof|thesis_arm_7dof|all]
-[--iters 30] [--repeat 3] [--cores 1]``
+Run: ``python benchmarks/bench_ilqr.py [--system synthetic|thesis_arm_2dof|thesis_arm_7dof|all|
+tasks|task:NAME] [--case independent] [--iters 30] [--repeat 3] [--cores 1] [--baseline-src DIR]``
 
 Systems (N = 100 RK4 steps of 10 ms, Case II: every muscle pressure is a control):
 
@@ -15,6 +15,14 @@ the joint-limit barrier of thesis eq. 4.11. The first solve compiles; the report
 ms/iteration is the best of ``--repeat`` warm solves of exactly ``--iters`` iterations
 (tolerance 0), so it measures the iteration, not the convergence; ``cpu ms`` is the
 process CPU time per iteration (robust on a shared machine, where wall time is not).
+``tasks`` (or ``task:NAME``): the five thesis tasks of :mod:`artmuscle.tasks.registry` on the
+2-DoF arm with their default horizons, each solved to convergence from its default guess as
+``artmuscle task`` solves it, twice: through the library (:func:`artmuscle.tasks.run.solve_task`,
+no progress) and through the CLI's path (``artmuscle task NAME --json`` in this process, its
+progress bar on), both warm; printed: iterations, ms/iteration of each, their ratio (CLI /
+library) and the library's warm solve time. ``--baseline-src DIR`` also times the same warm
+solves with another checkout's ``src`` (e.g. ``main``) in a subprocess, in the same run.
+
 Reference (ARCHITECTURE.md bake-off, 2-DoF arm, 12 states, 4 pressures, N = 100, one
 core): JAX 5.5-9 ms, CasADi + numpy 16-49 ms, Crocoddyl with a Python action model
 39-76 ms per iteration.
@@ -164,19 +172,124 @@ def run(system: str, iters: int, repeat: int) -> dict:
             "cost": float(conv.cost)}
 
 
+TASKS = ("reach", "max-joint-speed", "max-ee-speed", "throw", "kick")
+
+#: Times the warm library solve of one task; argv: name, case; prints one JSON line.
+_BASELINE = r"""
+import json, sys, time
+import artmuscle
+artmuscle.setup(compilation_cache=False)
+from artmuscle.config import load_robot
+from artmuscle.tasks.registry import make_task
+from artmuscle.tasks.run import solve_task
+task = make_task(sys.argv[1], load_robot("thesis_arm_2dof"), case=sys.argv[2])
+solve_task(task)
+best = None
+for _ in range(int(sys.argv[3])):
+    t0 = time.perf_counter()
+    out = solve_task(task)
+    wall = time.perf_counter() - t0
+    best = wall if best is None else min(best, wall)
+sol = out.solution
+print(json.dumps({"iterations": int(sol.iterations), "converged": bool(sol.converged),
+                  "cost": float(sol.cost), "solve_s": best}))
+"""
+
+
+def _baseline(src: str, name: str, case: str, repeat: int) -> dict:
+    import json
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": src, "ARTMUSCLE_COMPILE_CACHE": "0"}
+    proc = subprocess.run([sys.executable, "-c", _BASELINE, name, case, str(repeat)],
+                          env=env, capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _cli_doc(name: str, case: str) -> dict:
+    """``artmuscle task NAME --case CASE --json`` in this process (its progress bar on)."""
+    import json
+    import tempfile
+
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+
+    with tempfile.TemporaryDirectory() as tmp:
+        r = CliRunner().invoke(app, ["task", name, "--case", case, "--json", "--out", tmp])
+    if r.exit_code != 0:
+        raise RuntimeError(f"artmuscle task {name} failed: {r.output[-2000:]}")
+    return json.loads(r.stdout)
+
+
+def run_task(name: str, case: str, repeat: int, baseline_src: str | None) -> dict:
+    """One thesis task through the library and through the CLI's path, both warm."""
+    from artmuscle.config import load_robot
+    from artmuscle.tasks.registry import make_task
+    from artmuscle.tasks.run import solve_task
+
+    task = make_task(name, load_robot("thesis_arm_2dof"), case=case)
+    solve_task(task)  # compile
+    lib_ms, solve_s = float("inf"), float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = solve_task(task)
+        solve_s = min(solve_s, time.perf_counter() - t0)
+        lib_ms = min(lib_ms, float(out.solution.ms_per_iteration))
+    cli_ms = min(float(_cli_doc(name, case)["ms_per_iteration"]) for _ in range(repeat))
+    sol = out.solution
+    r = {"task": name, "case": case, "N": task.ocp.N, "iterations": int(sol.iterations),
+         "converged": bool(sol.converged), "cost": float(sol.cost), "lib_ms": lib_ms,
+         "cli_ms": cli_ms, "ratio": cli_ms / lib_ms, "solve_s": solve_s}
+    if baseline_src is not None:
+        r["baseline"] = _baseline(baseline_src, name, case, repeat)
+    return r
+
+
+def _print_tasks(names: list[str], case: str, repeat: int, baseline_src: str | None) -> None:
+    head = (f"{'task':16} {'N':>4} {'iters':>5} {'conv':>5} {'lib ms/it':>9} {'CLI ms/it':>9} "
+            f"{'CLI/lib':>7} {'solve s':>7}" + ("  baseline: iters conv solve s  speed-up"
+                                               if baseline_src else ""))
+    print(f"thesis tasks on thesis_arm_2dof, case {case}, warm, converged solves "
+          "(artmuscle task's defaults)")
+    print(head)
+    print("-" * len(head), flush=True)
+    for name in names:
+        r = run_task(name, case, repeat, baseline_src)
+        line = (f"{r['task']:16} {r['N']:>4} {r['iterations']:>5} {r['converged']!s:>5} "
+                f"{r['lib_ms']:>9.2f} {r['cli_ms']:>9.2f} {r['ratio']:>7.2f} "
+                f"{r['solve_s']:>7.3f}")
+        if "baseline" in r:
+            b = r["baseline"]
+            line += (f"  {b['iterations']:>15} {b['converged']!s:>5} {b['solve_s']:>7.3f} "
+                     f"{b['solve_s'] / r['solve_s']:>8.2f}x")
+        print(line, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--system", default="synthetic",
-                    choices=["synthetic", "thesis_arm_2dof", "thesis_arm_7dof", "all"])
+                    help="synthetic | thesis_arm_2dof | thesis_arm_7dof | all | tasks | "
+                         "task:NAME")
+    ap.add_argument("--case", default="independent", choices=["independent", "co-contraction"])
+    ap.add_argument("--baseline-src", default=None,
+                    help="another checkout's src/ to time the tasks' warm solves with")
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cores", type=int, default=1)
     args = ap.parse_args(argv)
     _limit_cores(args.cores)
 
+    os.environ["ARTMUSCLE_COMPILE_CACHE"] = "0"  # the CLI's own setup() too
     import artmuscle
 
     artmuscle.setup(compilation_cache=False)
+    if args.system == "tasks" or args.system.startswith("task:"):
+        names = list(TASKS) if args.system == "tasks" else [args.system[5:]]
+        _print_tasks(names, args.case, args.repeat, args.baseline_src)
+        return 0
+    if args.system not in ("synthetic", "thesis_arm_2dof", "thesis_arm_7dof", "all"):
+        ap.error(f"unknown --system {args.system!r}")
     systems = (["synthetic", "thesis_arm_2dof", "thesis_arm_7dof"] if args.system == "all"
                else [args.system])
     head = (f"{'system':34} {'nx':>3} {'nu':>3} {'N':>4} {'ms/iter':>8} {'cpu ms':>7} "

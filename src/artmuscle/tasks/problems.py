@@ -209,10 +209,13 @@ def _bounds_bar(arm: Arm, imap: InputMap) -> tuple[Array, Array]:
     return lo / PA_PER_BAR, hi / PA_PER_BAR
 
 
+@eqx.filter_jit
 def _rest_state(arm: Arm, imap: InputMap, q: ArrayLike | None = None) -> tuple[Array, Array]:
     """State at rest holding ``q`` (default: hanging) and the control (bar) that holds it.
 
     Case I: the inverse statics at the fixed sums; Case II: at a 2.5-bar mean pressure.
+    One compiled program (eagerly, the Newton loop of the static equilibrium recompiled on
+    every task built: 7 s of each ``artmuscle task`` before the solve).
     """
     n = arm.n_joints
     q = jnp.zeros(n) if q is None else jnp.asarray(q, dtype=float)
@@ -248,14 +251,16 @@ def _n_steps(horizon_s: float, dt_s: float) -> int:
     return n
 
 
-def _swing_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, seed: int,
+@eqx.filter_jit
+def _swing_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, seed: Array,
                  joints: tuple[int, ...], first_sign: float, switch_frac: float = 0.5,
                  amplitude_frac: float = 0.6, noise_bar: float = 0.05) -> Array:
     """A symmetry-breaking initial guess: push the selected joints one way, then the other.
 
     For Case I the input ``dP`` of each joint is set to ``+-amplitude`` of its range; for Case
     II the agonist/antagonist pressures are swapped high/low. Seeded Gaussian noise
-    (``noise_bar``) is added and the result clipped to the box.
+    (``noise_bar``) is added and the result clipped to the box. One compiled program; the
+    ``seed`` is an array (:func:`_seed`) so that a new seed does not recompile it.
     """
     lo, hi = _bounds_bar(arm, imap)
     t = jnp.arange(n_steps) / n_steps
@@ -272,6 +277,11 @@ def _swing_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, seed: in
             us = us.at[:, 2 * j + 1].set(mid - sign[:, 0] * half)
     noise = noise_bar * jax.random.normal(jax.random.PRNGKey(seed), us.shape)
     return jnp.clip(us + noise, lo, hi)
+
+
+def _seed(seed: int) -> np.ndarray:
+    """A seed as an array: a traced argument of the compiled guesses, not a static one."""
+    return np.asarray(seed, dtype=np.int32)
 
 
 def _effort(nu: int, weight_per_bar2: float, u_ref: Array | None = None) -> QuadraticControl:
@@ -383,7 +393,7 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
     terminal = WeightedSum({"joint_speed": (
         -speed_weight, FunctionCost(JointVelocitySquared(arm.n_joints + j)))}, terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
-    us0 = _swing_guess(arm, imap, u_rest, n_steps, seed, (j,), first_sign=1.0)
+    us0 = _swing_guess(arm, imap, u_rest, n_steps, _seed(seed), (j,), first_sign=1.0)
     return Task(name="max-joint-speed", case=case, ocp=ocp, plant=plant, us0=us0)
 
 
@@ -401,7 +411,7 @@ def max_ee_speed(arm: Arm, case: Case = "independent", *,
     terminal = WeightedSum({"ee_speed": (-speed_weight, FunctionCost(EESpeedSquared(arm)))},
                            terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
-    us0 = _swing_guess(arm, imap, u_rest, n_steps, seed, thesis_joint_indices(arm),
+    us0 = _swing_guess(arm, imap, u_rest, n_steps, _seed(seed), thesis_joint_indices(arm),
                        first_sign=1.0)
     return Task(name="max-ee-speed", case=case, ocp=ocp, plant=plant, us0=us0)
 
@@ -434,7 +444,7 @@ def throw(arm: Arm, case: Case = "independent", *,
                                       _limits_barrier(arm, limits_rad, barrier_lambda))
     terminal = WeightedSum(term_terms, terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
-    us0 = _pumping_guess(arm, imap, u_rest, n_steps, dt_s, seed)
+    us0 = _pumping_guess(arm, imap, u_rest, n_steps, dt_s, _seed(seed))
     return Task(name="throw", case=case, ocp=ocp, plant=plant, us0=us0,
                 shoulder_height_m=shoulder_height_m)
 
@@ -469,7 +479,7 @@ def kick(arm: Arm, case: Case = "independent", *,
         "at_ball": (position_weight, FunctionCost(EEPositionError(arm, ball))),
     }, terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
-    us0 = _swing_guess(arm, imap, u_rest, n_steps, seed, thesis_joint_indices(arm),
+    us0 = _swing_guess(arm, imap, u_rest, n_steps, _seed(seed), thesis_joint_indices(arm),
                        first_sign=-1.0, switch_frac=0.5, amplitude_frac=0.3)
     return Task(name="kick", case=case, ocp=ocp, plant=plant, us0=us0)
 
@@ -489,9 +499,12 @@ def _sums_for(arm: Arm, pressure_sum_bar: ArrayLike | None) -> ArrayLike | None:
     return s
 
 
+@eqx.filter_jit
 def _pumping_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, dt_s: float,
-                   seed: int, period_s: float = 1.2, amplitude_frac: float = 0.5) -> Array:
-    """Throw guess: pump the shoulder and elbow at about the arm's pendulum period (swings)."""
+                   seed: Array, period_s: float = 1.2, amplitude_frac: float = 0.5) -> Array:
+    """Throw guess: pump the shoulder and elbow at about the arm's pendulum period (swings).
+
+    One compiled program, like :func:`_swing_guess`."""
     lo, hi = _bounds_bar(arm, imap)
     t = dt_s * jnp.arange(n_steps)
     s = jnp.sin(2 * jnp.pi * t / period_s)
