@@ -230,13 +230,13 @@ def run_task(name: str, case: str, repeat: int, baseline_src: str | None) -> dic
 
     task = make_task(name, load_robot("thesis_arm_2dof"), case=case)
     solve_task(task)  # compile
-    lib_ms, solve_s = float("inf"), float("inf")
-    for _ in range(repeat):
+    lib_ms = solve_s = cli_ms = float("inf")
+    for _ in range(repeat):  # interleaved: a shared machine's load drifts
         t0 = time.perf_counter()
         out = solve_task(task)
         solve_s = min(solve_s, time.perf_counter() - t0)
         lib_ms = min(lib_ms, float(out.solution.ms_per_iteration))
-    cli_ms = min(float(_cli_doc(name, case)["ms_per_iteration"]) for _ in range(repeat))
+        cli_ms = min(cli_ms, float(_cli_doc(name, case)["ms_per_iteration"]))
     sol = out.solution
     r = {"task": name, "case": case, "N": task.ocp.N, "iterations": int(sol.iterations),
          "converged": bool(sol.converged), "cost": float(sol.cost), "lib_ms": lib_ms,

@@ -45,7 +45,7 @@ class IterationProgress:
             TextColumn(f"[bold]{label}[/]"), BarColumn(), TextColumn("it {task.completed:>3.0f}"),
             TextColumn("cost {task.fields[cost]}"), TextColumn("mu {task.fields[mu]}"),
             TimeElapsedColumn(), console=err_console, transient=False,
-            disable=not enabled)
+            disable=not enabled, refresh_per_second=4)  # rich's 10 Hz redraw cost ~10 % of a solve
         self.task_id = None
 
     def __enter__(self) -> IterationProgress:
