@@ -4,6 +4,7 @@ These tests solve real optimal-control problems (each problem shape compiles onc
 on a loaded 2-core machine); they are marked slow and run in CI.
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -114,3 +115,40 @@ def test_bad_task_input(fn, kwargs, needle):
 def test_unknown_task():
     with pytest.raises(InputError, match="task must be one of"):
         tasks.make_task("juggle", ARM)
+
+
+@eqx.filter_jit
+def _cost_gradient(ocp, us):
+    return jax.grad(ocp.total_cost)(us)
+
+
+def projected_gradient_rel(ocp, us) -> float:
+    """``max |P g| / max |g|``: ``g`` the gradient of the total cost w.r.t. the controls (by
+    ``jax.grad`` through the rollout), ``P`` zeroes the components at an active bound that
+    point outwards (``g > 0`` at the lower bound, ``g < 0`` at the upper; "at" to 1e-8 of the
+    range). 0 at a KKT point:
+    no descent direction is left inside the pressure box."""
+    g = np.asarray(_cost_gradient(ocp, us))
+    u = np.asarray(us)
+    lo = np.broadcast_to(np.asarray(ocp.u_lower), u.shape)
+    hi = np.broadcast_to(np.asarray(ocp.u_upper), u.shape)
+    tol = 1e-8 * (hi - lo)  # a pressure within 1e-8 of its range from a bound is on it
+    pg = np.where(((u <= lo + tol) & (g > 0)) | ((u >= hi - tol) & (g < 0)), 0.0, g)
+    return float(np.abs(pg).max() / np.abs(g).max())
+
+
+@pytest.mark.parametrize("case", ["independent", "co-contraction"])
+def test_max_joint_speed_converges_from_five_seeds_to_a_kkt_point(case):
+    # 0.3 s: a short whip, every pressure at a bound (measured: 11 (Case II) / 8 (Case I)
+    # iterations from each seed, the same cost to 1e-8, projected gradient 0 but for Case I
+    # seed 0 at 1e-8 from its bound); Gauss-Newton crept on the 1 s
+    # task (200 iterations, not converged), the second-order model converges
+    costs = []
+    for seed in range(5):
+        t = tasks.max_joint_speed(ARM, case, seed=seed, horizon_s=0.3)
+        sol = solve_task(t, seed=seed, max_iter=100).solution
+        assert bool(sol.converged), (seed, sol.message)
+        assert int(sol.iterations) <= 25
+        assert projected_gradient_rel(t.ocp, sol.us) <= 1e-6
+        costs.append(float(sol.cost))
+    assert np.ptp(costs) <= 1e-8 * np.abs(costs).max()
