@@ -9,6 +9,8 @@ plot per task into ``--out``.
     python benchmarks/mpc_study.py [--samples 64] [--mismatch nominal] [--tasks throw,reach]
                                    [--rate-hz 100] [--horizon-s 0.5] [--delay-ms 0]
                                    [--adapt-valves] [--control-weight 1] [--out docs]
+                                   [--controllers open-loop,feedback,feedback:of,mpc:of]
+                                   [--offset-free]
                                    [--chunk-size 64] [--workers 0] [--ray-address ADDR]
                                    [--store DIR]
 
@@ -62,7 +64,11 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=64)
     ap.add_argument("--mismatch", default="nominal")
     ap.add_argument("--tasks", default="throw,reach")
-    ap.add_argument("--controllers", default="open-loop,feedback,mpc")
+    ap.add_argument("--controllers", default="open-loop,feedback,mpc",
+                    help="comma-separated; a ':of' suffix (feedback:of, mpc:of) runs that "
+                         "controller offset-free")
+    ap.add_argument("--offset-free", action="store_true",
+                    help="every controller but open-loop offset-free (disturbance filter)")
     ap.add_argument("--rate-hz", type=float, default=100.0)
     ap.add_argument("--horizon-s", type=float, default=0.5)
     ap.add_argument("--iterations", type=int, default=1)
@@ -105,9 +111,12 @@ def main() -> None:
         print(f"{name}: nominal solve {time.perf_counter() - t0:.1f} s, "
               f"converged={bool(sol.converged)}", file=sys.stderr, flush=True)
         studies = []
-        for kind in args.controllers.split(","):
+        for label in args.controllers.split(","):
+            kind, _, flag = label.partition(":")
+            offset_free = (flag == "of" or args.offset_free) and kind != "open-loop"
             t0 = time.perf_counter()
-            st = run_study(task, sol, kind, cfg, samples=args.samples, seed=args.seed,
+            st = run_study(task, sol, kind, cfg, offset_free=offset_free,
+                           samples=args.samples, seed=args.seed,
                            rate_hz=args.rate_hz, horizon_s=args.horizon_s,
                            iterations=args.iterations, timed_ticks=args.timed_ticks,
                            delay_s=1e-3 * args.delay_ms, adapt_valves=args.adapt_valves,
@@ -115,9 +124,11 @@ def main() -> None:
                            chunk_size=args.chunk_size or None, out_dir=args.store,
                            workers=args.workers, ray_address=args.ray_address,
                            progress=_progress(f"{name} {kind}"))
+            st.result.controller = kind + (":of" if offset_free else "")
             studies.append(st)
             s = st.summary()
-            print(f"  {kind}: mean {s['task_metric_mean']:.4g} (p5 {s['task_metric_p5']:.4g}, "
+            print(f"  {st.result.controller}: mean {s['task_metric_mean']:.4g} "
+                  f"(p5 {s['task_metric_p5']:.4g}, "
                   f"p95 {s['task_metric_p95']:.4g}), nominal {s['nominal_metric']:.4g}, "
                   f"tick p99 {s['p99_tick_ms']:.2f} ms, {time.perf_counter() - t0:.0f} s",
                   file=sys.stderr, flush=True)
@@ -129,6 +140,9 @@ def main() -> None:
         if name == "reach" and "open-loop" in by and "mpc" in by:
             entry["open_loop_over_mpc_error"] = float(by["open-loop"].metrics.mean()
                                                       / by["mpc"].metrics.mean())
+        if name == "reach" and "open-loop" in by:
+            entry["open_loop_over_error"] = {k: float(by["open-loop"].metrics.mean()
+                                                      / r.metrics.mean()) for k, r in by.items()}
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)
             entry["plot_png"] = str(plot_spread(

@@ -78,6 +78,13 @@ ControlWeightOption = typer.Option(1.0, "--control-weight",
                                         "(lower: freer to re-plan; docs/mpc.md).")
 
 
+OffsetFreeOption = typer.Option(
+    False, "--offset-free",
+    help="MPC and feedback: estimate a per-joint torque bias and the valve factors in one "
+         "augmented-state filter and plan (or compensate) with them: no steady-state error "
+         "under a constant model error (implies the valve estimate of --adapt-valves).")
+
+
 ChunkOption = typer.Option(64, "--chunk-size",
                            help="Samples per vmap batch (0: all in one batch, at most 4096 "
                                 "samples). Chunks are stored under --out/montecarlo/ by a hash "
@@ -96,7 +103,8 @@ def register(app: typer.Typer) -> None:
 def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: int,
          rate_hz: float, horizon_s: float, seed: int, out: Path | None, json_out: bool,
          delay_ms: float, adapt_valves: bool = False, control_weight: float = 1.0,
-         chunk_size: int = 0, workers: int = 0, ray_address: str | None = None) -> None:
+         chunk_size: int = 0, workers: int = 0, ray_address: str | None = None,
+         offset_free: bool = False) -> None:
     def go() -> None:
         from artmuscle.config import load_robot
         from artmuscle.control.mpc import CONTROLLERS
@@ -118,11 +126,15 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         check_range("--control-weight", control_weight, 0.0, 1e6, unit="1/bar^2")
         mpc_only = {"--delay-ms": delay_ms > 0.0, "--adapt-valves": adapt_valves,
                     "--control-weight": control_weight != 1.0}
+        if offset_free and controller == "feedback":
+            mpc_only.pop("--delay-ms")  # the gains' filter takes the delay too
+        mpc_only["--offset-free"] = offset_free and controller == "open-loop"
         for flag, given in mpc_only.items():
             if given and controller != "mpc":
                 err_console.print(f"warning: {flag} is ignored by --controller {controller}")
-        if adapt_valves and delay_ms == 0.0 and controller == "mpc":
-            err_console.print("warning: --adapt-valves takes each command to act at once "
+        if delay_ms == 0.0 and ((adapt_valves and controller == "mpc")
+                                or (offset_free and controller != "open-loop")):
+            err_console.print("warning: the valve estimate takes each command to act at once "
                               "(--delay-ms 0); on valves with a delay the estimate is biased "
                               "low (docs/mpc.md)")
         cfg = load_mismatch(mismatch)
@@ -140,7 +152,8 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
             study = run_study(
                 task, sol, controller, cfg, samples=samples, seed=seed, rate_hz=rate_hz,
                 horizon_s=horizon_s, delay_s=1e-3 * delay_ms, adapt_valves=adapt_valves,
-                control_track_weight=control_weight, chunk_size=chunk_size or None,
+                control_track_weight=control_weight, offset_free=offset_free,
+                chunk_size=chunk_size or None,
                 out_dir=None if out_dir is None else out_dir / "montecarlo",
                 workers=workers, ray_address=ray_address,
                 progress=lambda done, total: bar.update(tid, completed=done, total=total))
@@ -170,10 +183,10 @@ def _command(task_name: str) -> Callable[..., None]:
                 seed: int = SeedOption, delay_ms: float = DelayOption,
                 adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
                 chunk_size: int = ChunkOption, workers: int = WorkersOption,
-                ray_address: str | None = RayOption,
+                ray_address: str | None = RayOption, offset_free: bool = OffsetFreeOption,
                 out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
         _run(task_name, robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
              json_out, delay_ms, adapt_valves, control_weight, chunk_size, workers,
-             ray_address)
+             ray_address, offset_free)
 
     return command

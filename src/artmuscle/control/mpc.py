@@ -33,10 +33,16 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.control.disturbance import (
+    DisturbanceEstimator,
+    DisturbanceState,
+    TorqueBiased,
+    bias_compensation,
+)
 from artmuscle.control.flow_adaptation import FlowAdaptation, FlowAdaptationState
 from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
-from artmuscle.model.arm import Arm
+from artmuscle.model.arm import rk4
 from artmuscle.ocp import OptimalControlProblem, RK4Discretisation, Solution, WeightedSum
 from artmuscle.ocp.costs import CostTerm
 from artmuscle.ocp.ilqr import RESULTS, ILQRSettings, solve_traceable
@@ -92,10 +98,18 @@ class GainScheduledReplay(Controller):
     ``u = clip(u*_k + K_k (x - x*(t)), u_lower, u_upper)`` in the task's control units (bar),
     then mapped to desired pressures (Pa) and clamped to the arm's bounds.
 
+    With an ``estimator`` (offset-free, :mod:`~artmuscle.control.disturbance`) the gains act
+    on the filtered state ``x_hat`` and a disturbance term cancels the estimated torque bias:
+    ``u = clip(u*_k + du + K_k (x_hat - x*(t) - dx))`` with ``du`` the least-norm control
+    whose torque is ``-tau_d_hat`` (:func:`~artmuscle.control.disturbance.bias_compensation`)
+    and ``dx`` the pressures it shifts; a constant bias then leaves no steady-state error.
+
     Attributes:
         xs: ``(N+1, nx)`` nominal states. us: ``(N, nu)`` nominal controls, bar.
         K: ``(N, nu, nx)`` gains, bar per state unit. u_lower, u_upper: ``(nu,)`` bar.
         dt_s: knot interval, s. plant: nominal arm and input map.
+        estimator: the disturbance filter (``None``: plain gains; the controller state is
+            then a tick counter, else the filter's state).
     """
 
     xs: Array
@@ -105,20 +119,48 @@ class GainScheduledReplay(Controller):
     u_upper: Array
     dt_s: Array
     plant: ControlledArm
+    estimator: DisturbanceEstimator | None = None
 
     @staticmethod
-    def from_solution(task: Task, sol: Solution) -> GainScheduledReplay:
+    def from_solution(task: Task, sol: Solution, *, offset_free: bool = False,
+                      rate_hz: float | None = None, delay_s: float = 0.0
+                      ) -> GainScheduledReplay:
+        """``offset_free``: add the disturbance filter, run at ``rate_hz`` (default: the
+        task's rate) with a known command delay ``delay_s``."""
+        est = None
+        if offset_free:
+            rate = 1.0 / float(task.ocp.dt_s) if rate_hz is None else float(rate_hz)
+            est = DisturbanceEstimator.for_rate(task.arm, rate, delay_s)
         return GainScheduledReplay(sol.xs, sol.us, sol.K, task.ocp.u_lower, task.ocp.u_upper,
-                                   task.ocp.dt_s, task.plant)
+                                   task.ocp.dt_s, task.plant, est)
 
-    def init(self, x0: Array) -> Array:
+    def init(self, x0: Array):
+        if self.estimator is not None:
+            return self.estimator.init(x0)
         return jnp.zeros((), dtype=jnp.int32)
 
     def __call__(self, t, x, cstate):
         k, frac = _knot(t, self.dt_s, self.us.shape[0])
         x_ref = self.xs[k] + frac * (self.xs[k + 1] - self.xs[k])
-        u = jnp.clip(self.us[k] + self.K[k] @ (x - x_ref), self.u_lower, self.u_upper)
-        return _clamp_pa(self.plant, self.plant.pressures_pa(u)), cstate
+        u_ref = self.us[k]
+        if self.estimator is not None:
+            cstate = self.estimator.update(cstate, x)
+            x, d, _ = cstate.split(self.plant.arm.n_joints)
+            u_ref, x_ref = _offset_targets(self.plant, x, u_ref, x_ref, d)
+        u = jnp.clip(u_ref + self.K[k] @ (x - x_ref), self.u_lower, self.u_upper)
+        command = _clamp_pa(self.plant, self.plant.pressures_pa(u))
+        if self.estimator is not None:
+            cstate = self.estimator.record(cstate, command)
+        return command, cstate
+
+
+def _offset_targets(plant: ControlledArm, x: Array, u_ref: Array, x_ref: Array,
+                    torque_bias_nm: Array) -> tuple[Array, Array]:
+    """The reference shifted by the bias compensation: ``(u* + du, x* + [0, 0, dP, 0])``."""
+    n = plant.arm.n_joints
+    du = bias_compensation(plant, x[:n], u_ref, torque_bias_nm)
+    dp = plant.pressures_pa(u_ref + du) - plant.pressures_pa(u_ref)
+    return u_ref + du, x_ref.at[..., 2 * n:4 * n].add(dp)
 
 
 # ----------------------------------------------------------------------------- MPC window
@@ -139,22 +181,32 @@ def resample_plan(xs: Array, us: Array, dt_s: float, new_dt_s: float, n_new: int
     return x_new, us[ku]
 
 
+_ACTIVE = 1e-6  # a window step is active while more than this many steps are left to T
+
+
 class _WindowDynamics(DiscreteDynamics):
-    """``[x, c] -> [f(x, u), c - 1]`` while ``c > 0`` (steps left to ``T``), else frozen."""
+    """``[x, c] -> [f(x, u), c - 1]`` while ``c > 0`` (steps left to ``T``), else frozen.
+
+    ``c`` may be fractional (a window grid coarser than the control rate): the last active
+    step then lasts ``c`` steps and ends at ``T`` exactly."""
 
     step: RK4Discretisation
 
+    def _active(self, c: Array) -> RK4Discretisation:
+        return RK4Discretisation(self.step.continuous, self.step.dt_s * jnp.clip(c, 0.0, 1.0),
+                                 self.step.substeps)
+
     def __call__(self, x, u):
         xa, c = x[:-1], x[-1]
-        xn = jnp.where(c > 0.5, self.step(xa, u), xa)
+        xn = jnp.where(c > _ACTIVE, self._active(c)(xa, u), xa)
         return jnp.concatenate([xn, (c - 1.0)[None]])
 
     def jacobians(self, x, u):
         """The step's own (structured) Jacobians while active, identity when frozen; the
         counter ``c`` is piecewise constant for the dynamics (its row is ``dc'/dc = 1``)."""
         xa, c = x[:-1], x[-1]
-        fx, fu = self.step.jacobians(xa, u)
-        active = c > 0.5
+        fx, fu = self._active(c).jacobians(xa, u)
+        active = c > _ACTIVE
         fx = jnp.where(active, fx, jnp.eye(xa.shape[0], dtype=x.dtype))
         fu = jnp.where(active, fu, 0.0)
         nx = x.shape[0]
@@ -163,9 +215,19 @@ class _WindowDynamics(DiscreteDynamics):
         return fx_aug, fu_aug
 
 
-def _plan_index(c: Array, total: int, n_ref: int) -> Array:
-    i = jnp.round(total - jax.lax.stop_gradient(c)).astype(jnp.int32)
-    return jnp.clip(i, 0, n_ref - 1)
+def _plan_index(c: Array, total: int, n_ref: int) -> tuple[Array, Array]:
+    """Plan knot ``i = floor(total - c)`` (clipped) and the fraction past it (0 on the
+    grid)."""
+    s = total - jax.lax.stop_gradient(c)
+    i = jnp.clip(jnp.floor(s + 1e-9).astype(jnp.int32), 0, n_ref - 1)
+    return i, jnp.clip(s - i, 0.0, 1.0)
+
+
+def _plan_state(xs_ref: Array, c: Array, total: int) -> tuple[Array, Array]:
+    """The plan's state at ``c`` steps before ``T``, linear between knots, and its knot."""
+    i, f = _plan_index(c, total, xs_ref.shape[0])
+    j = jnp.minimum(i + 1, xs_ref.shape[0] - 1)
+    return xs_ref[i] + f * (xs_ref[j] - xs_ref[i]), i
 
 
 class _WindowRunning(CostTerm):
@@ -179,17 +241,19 @@ class _WindowRunning(CostTerm):
     track_weights: Array
     control_track_weight: Array
     frozen_weight: Array
+    u_shift: Array
+    x_shift: Array
     total: int = eqx.field(static=True)
 
     def __call__(self, x, u=None):
         xa, c = x[:-1], x[-1]
-        i = _plan_index(c, self.total, self.xs_ref.shape[0])
-        e = xa - self.xs_ref[i]
-        eu = u - self.us_ref[jnp.minimum(i, self.us_ref.shape[0] - 1)]
+        x_ref, i = _plan_state(self.xs_ref, c, self.total)
+        e = xa - x_ref - self.x_shift
+        eu = u - self.us_ref[jnp.minimum(i, self.us_ref.shape[0] - 1)] - self.u_shift
         active = (self.task_running(xa, u) + jnp.sum(self.track_weights * e * e)
                   + self.control_track_weight * jnp.sum(eu * eu))
-        du = u - self.us_ref[-1]
-        return jnp.where(c > 0.5, active, self.frozen_weight * jnp.sum(du * du))
+        du = u - self.us_ref[-1] - self.u_shift
+        return jnp.where(c > _ACTIVE, active, self.frozen_weight * jnp.sum(du * du))
 
 
 class _WindowTerminal(CostTerm):
@@ -198,13 +262,14 @@ class _WindowTerminal(CostTerm):
     task_terminal: WeightedSum
     xs_ref: Array
     track_weights: Array
+    x_shift: Array
     total: int = eqx.field(static=True)
 
     def __call__(self, x, u=None):
         xa, c = x[:-1], x[-1]
-        i = _plan_index(c, self.total, self.xs_ref.shape[0])
-        e = xa - self.xs_ref[i]
-        return jnp.where(c < 0.5, self.task_terminal(xa), jnp.sum(self.track_weights * e * e))
+        x_ref, _ = _plan_state(self.xs_ref, c, self.total)
+        e = xa - x_ref - self.x_shift
+        return jnp.where(c < _ACTIVE, self.task_terminal(xa), jnp.sum(self.track_weights * e * e))
 
 
 def default_track_weights(task: Task, scale: float = 1.0) -> Array:
@@ -248,11 +313,12 @@ def window_problem(task: Task, sol: Solution, *, horizon_s: float, rate_hz: floa
     total = round(t_end / dt)
     xs_ref, us_ref = resample_plan(sol.xs, sol.us, float(task.ocp.dt_s), dt, total, n_h)
     w = default_track_weights(task)
+    u0, x0_ = jnp.zeros_like(us_ref[0]), jnp.zeros_like(xs_ref[0])
     run_term = _WindowRunning(task.ocp.running_cost, xs_ref, us_ref, track_weight * w,
                               jnp.asarray(control_track_weight), jnp.asarray(frozen_weight),
-                              total)
+                              u0, x0_, total)
     term_term = _WindowTerminal(task.ocp.terminal_cost, xs_ref, terminal_track_weight * w,
-                                total)
+                                x0_, total)
     x0 = jnp.concatenate([task.ocp.x0, jnp.asarray([float(total)])])
     ocp = OptimalControlProblem(
         _WindowDynamics(RK4Discretisation(task.plant, dt)), WeightedSum({"window": run_term}),
@@ -272,6 +338,8 @@ class MPCState(eqx.Module):
         iterations: iLQR iterations summed over all ticks.
         pending_pa: ``(d, 2n)`` commands sent but not yet acting (delay compensation, oldest
             first), Pa; ``d = 0`` without it.
+        disturbance: the offset-free filter's state (:mod:`~artmuscle.control.disturbance`),
+            ``None`` without it.
         valves: the valve flow-scale estimate (:mod:`~artmuscle.control.flow_adaptation`),
             ``None`` without adaptation.
     """
@@ -284,6 +352,7 @@ class MPCState(eqx.Module):
     iterations: Array
     pending_pa: Array
     valves: FlowAdaptationState | None = None
+    disturbance: DisturbanceState | None = None
 
 
 class RecedingHorizonILQR(Controller):
@@ -297,7 +366,8 @@ class RecedingHorizonILQR(Controller):
         ocp: the window problem (:func:`window_problem`).
         us_plan: plan controls on the window grid, bar (first warm start).
         settings: iLQR options; ``settings.max_iter`` is the per-tick iteration budget.
-        plant: nominal arm and input map. total_steps: ``T / dt_s``. dt_s: tick period, s.
+        plant: nominal arm and input map. total_steps: ``T / dt_s`` (ticks). dt_s: tick
+            period, s.
         delay_steps: known command transport delay in ticks (static). With ``d > 0`` each
             tick first predicts, on the nominal model, the state ``d`` ticks ahead under the
             ``d`` commands already sent, and plans from there: the command it returns acts
@@ -305,6 +375,15 @@ class RecedingHorizonILQR(Controller):
         adaptation: online valve adaptation (``None``: off). Each tick first updates the
             per-muscle ``fv`` estimate from the measured pressures, then predicts and plans
             on the model with the estimated valves.
+        estimator: the offset-free disturbance filter (``None``: off;
+            :mod:`~artmuscle.control.disturbance`): each tick updates the estimate of
+            ``[x, tau_d, s]``, then predicts and plans from the filtered state on the model
+            with the estimated valves and torque bias, the plan's controls shifted by the
+            bias compensation (the steady-state target).
+        ticks_per_step: control ticks per window step (static; 1: the window's grid is the
+            control rate). With ``M > 1`` the window starts at the current tick, so its steps
+            left to ``T``, ``c``, are fractional, and the warm start shifts by one step every
+            ``M`` ticks (a real-time iteration per tick on a coarser grid).
     """
 
     ocp: OptimalControlProblem
@@ -315,26 +394,43 @@ class RecedingHorizonILQR(Controller):
     dt_s: float = eqx.field(static=True)
     delay_steps: int = eqx.field(static=True, default=0)
     adaptation: FlowAdaptation | None = None
+    estimator: DisturbanceEstimator | None = None
+    ticks_per_step: int = eqx.field(static=True, default=1)
 
     @staticmethod
     def from_solution(task: Task, sol: Solution, *, horizon_s: float = 0.5,
                       rate_hz: float = 100.0, iterations: int = 1, track_weight: float = 0.01,
                       terminal_track_weight: float = 0.1, control_track_weight: float = 1.0,
                       alphas: ArrayLike = (1.0, 0.5, 0.25, 0.1), delay_s: float = 0.0,
-                      adapt_valves: bool = False) -> RecedingHorizonILQR:
+                      adapt_valves: bool = False, offset_free: bool = False,
+                      window_rate_hz: float | None = None) -> RecedingHorizonILQR:
+        """The MPC of a solved task; ``rate_hz`` is the tick rate, ``window_rate_hz`` the
+        window's grid (default: ``rate_hz``; ``rate_hz`` must be a multiple of it)."""
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
+        grid_hz = rate_hz if window_rate_hz is None else window_rate_hz
+        check_range("--window-rate-hz", grid_hz, 1.0, max(rate_hz, 1.0), unit="Hz")
+        m = round(rate_hz / grid_hz)
+        if abs(m * grid_hz - rate_hz) > 1e-9 * rate_hz:
+            raise InputError(f"--rate-hz must be a multiple of --window-rate-hz; got "
+                             f"{rate_hz} Hz and {grid_hz} Hz")
         check_range("--delay-ms", 1e3 * delay_s, 0.0, 200.0, unit="ms")
         check_range("--control-weight", control_track_weight, 0.0, 1e6, unit="1/bar^2")
-        ocp, us_plan, total = window_problem(task, sol, horizon_s=horizon_s, rate_hz=rate_hz,
+        ocp, us_plan, total = window_problem(task, sol, horizon_s=horizon_s, rate_hz=grid_hz,
                                              track_weight=track_weight,
                                              terminal_track_weight=terminal_track_weight,
                                              control_track_weight=control_track_weight)
         settings = ILQRSettings(int(check_range("iterations", iterations, 1, 50)),
                                 alphas=alphas, mu0=1e-4, qp_iters=3, qp_line_search=8,
                                 relinearise_last=False)
-        adaptation = (FlowAdaptation(task.arm, 1.0 / rate_hz) if adapt_valves else None)
-        return RecedingHorizonILQR(ocp, us_plan, settings, task.plant, total, 1.0 / rate_hz,
-                                   round(delay_s * rate_hz), adaptation)
+        adaptation = (FlowAdaptation(task.arm, 1.0 / rate_hz)
+                      if adapt_valves and not offset_free else None)
+        estimator = None
+        if offset_free:  # one filter for the torque bias and the valves; plan with both
+            estimator = DisturbanceEstimator.for_rate(task.arm, rate_hz, delay_s)
+            ocp = eqx.tree_at(lambda o: o.dynamics.step.continuous, ocp,
+                              TorqueBiased(task.plant, jnp.zeros(task.arm.n_joints)))
+        return RecedingHorizonILQR(ocp, us_plan, settings, task.plant, total * m, 1.0 / rate_hz,
+                                   round(delay_s * rate_hz), adaptation, estimator, m)
 
     @property
     def horizon_steps(self) -> int:
@@ -345,32 +441,60 @@ class RecedingHorizonILQR(Controller):
         d = self.delay_steps
         # before the first tick the valves hold the initial pressures
         pending = jnp.tile(self.plant.arm.split_state(x0)[2], (d, 1))
-        return MPCState(us=self.us_plan[d:d + self.ocp.N], tick=z, failures=z,
+        j = d // self.ticks_per_step
+        return MPCState(us=self.us_plan[j:j + self.ocp.N], tick=z, failures=z,
                         last_failure_tick=z - 1, last_status=z, iterations=z,
                         pending_pa=pending,
-                        valves=None if self.adaptation is None else self.adaptation.init(x0))
+                        valves=None if self.adaptation is None else self.adaptation.init(x0),
+                        disturbance=None if self.estimator is None
+                        else self.estimator.init(x0))
 
-    def _predict(self, arm: Arm, x: Array, pending_pa: Array) -> Array:
-        """The model's state after the commands already sent (``delay_steps`` ticks)."""
+    def _predict(self, model: eqx.Module, x: Array, pending_pa: Array) -> Array:
+        """The state after the commands already sent (``delay_steps`` ticks) on ``model``
+        (the arm, or the estimated model; desired pressures in Pa)."""
         def step(xi, p):
-            return arm.step(xi, p, self.dt_s), None
+            return rk4(model.dynamics, 0.0, xi, p, self.dt_s), None
 
         return jax.lax.scan(step, x, pending_pa)[0] if self.delay_steps else x
 
-    def __call__(self, t, x, cstate: MPCState):
-        k = cstate.tick
-        d = self.delay_steps
-        valves, arm, window = cstate.valves, self.plant.arm, self.ocp
+    def _model_update(self, x: Array, cstate: MPCState):
+        """Fold the measurement into the estimators. Returns ``(x, model_pa, window, valves,
+        disturbance)``: the state to plan from (the filtered one when offset-free), the model
+        in Pa for the delay prediction, the window problem on the estimated model and the
+        estimators' new states."""
+        valves, dist, arm, window = cstate.valves, cstate.disturbance, self.plant.arm, self.ocp
         if self.adaptation is not None:
             valves = self.adaptation.update(valves, x)
             arm = self.adaptation.adapted(arm, valves)
             window = eqx.tree_at(lambda o: o.dynamics.step.continuous.arm, window, arm)
-        # warm start: the last plan shifted by one step, its tail from the nominal plan
+        if self.estimator is None:
+            return x, arm, window, valves, dist
+        dist = self.estimator.update(dist, x)
+        x, bias, scale = dist.split(arm.n_joints)
+        arm = eqx.tree_at(lambda a: a.valve.flow_scale, arm, scale)
+        model = TorqueBiased(ControlledArm(arm, self.plant.input_map), bias)
+        # the steady-state target: the plan's controls and pressures shifted to cancel the bias
+        u_now = cstate.us[0]
+        u_ref, x_ref = _offset_targets(self.plant, x, u_now, jnp.zeros_like(x), bias)
+        window = eqx.tree_at(
+            lambda o: (o.dynamics.step.continuous, o.running_cost.terms[0].u_shift,
+                       o.running_cost.terms[0].x_shift,
+                       o.terminal_cost.terms[0].x_shift),
+            window, (model, u_ref - u_now, x_ref, x_ref))
+        return x, TorqueBiased(arm, bias), window, valves, dist
+
+    def __call__(self, t, x, cstate: MPCState):
+        k = cstate.tick
+        d = self.delay_steps
+        x, model_pa, window, valves, dist = self._model_update(x, cstate)
+        # warm start: the last plan shifted by one step (every ticks_per_step ticks), its tail
+        # from the nominal plan
+        m = self.ticks_per_step
         shifted = jnp.concatenate([cstate.us[1:],
-                                   self._plan_at(k + d + self.ocp.N - 1)[None]])
-        warm = jnp.where(k == 0, cstate.us, shifted)
-        c = jnp.asarray(self.total_steps, dtype=x.dtype) - k - d
-        x_plan = self._predict(arm, x, cstate.pending_pa)
+                                   self._plan_at((k + d) // m + self.ocp.N - 1)[None]])
+        warm = jnp.where((k > 0) & (k % m == 0), shifted, cstate.us)
+        c = (jnp.asarray(self.total_steps, dtype=x.dtype) - k - d) / m
+        x_plan = self._predict(model_pa, x, cstate.pending_pa)
         ocp = eqx.tree_at(lambda o: o.x0, window, jnp.concatenate([x_plan, c[None]]))
         sol = solve_traceable(ocp, warm, self.settings)
         failed = ((~jnp.isfinite(sol.cost)) | (~jnp.all(jnp.isfinite(sol.us)))
@@ -382,12 +506,14 @@ class RecedingHorizonILQR(Controller):
         if self.adaptation is not None:
             # the command acting until the next measurement: the oldest one pending, if any
             valves = self.adaptation.record(valves, cstate.pending_pa[0] if d else command)
+        if self.estimator is not None:
+            dist = self.estimator.record(dist, command)
         new = MPCState(us=us, tick=k + 1, failures=cstate.failures + failed.astype(jnp.int32),
                        last_failure_tick=jnp.where(failed, k, cstate.last_failure_tick),
                        last_status=status._value, iterations=cstate.iterations
                        + sol.iterations.astype(jnp.int32),
                        pending_pa=jnp.concatenate([cstate.pending_pa[1:], command[None]])
-                       if d else cstate.pending_pa, valves=valves)
+                       if d else cstate.pending_pa, valves=valves, disturbance=dist)
         return command, new
 
     def _plan_at(self, i: Array) -> Array:
@@ -396,17 +522,22 @@ class RecedingHorizonILQR(Controller):
 
 def make_controller(kind: str, task: Task, sol: Solution, *, horizon_s: float = 0.5,
                     rate_hz: float = 100.0, iterations: int = 1, delay_s: float = 0.0,
-                    adapt_valves: bool = False, control_track_weight: float = 1.0
+                    adapt_valves: bool = False, control_track_weight: float = 1.0,
+                    offset_free: bool = False, window_rate_hz: float | None = None
                     ) -> Controller:
     """One of :data:`CONTROLLERS` for a solved task (the keyword options are the MPC's, see
-    :meth:`RecedingHorizonILQR.from_solution`)."""
+    :meth:`RecedingHorizonILQR.from_solution`; ``offset_free`` also applies to the gains,
+    with ``rate_hz`` and ``delay_s``)."""
     if kind == "open-loop":
         return OpenLoopReplay.from_solution(task, sol)
     if kind == "feedback":
-        return GainScheduledReplay.from_solution(task, sol)
+        return GainScheduledReplay.from_solution(task, sol, offset_free=offset_free,
+                                                 rate_hz=rate_hz, delay_s=delay_s)
     if kind == "mpc":
         return RecedingHorizonILQR.from_solution(task, sol, horizon_s=horizon_s,
                                                  rate_hz=rate_hz, iterations=iterations,
                                                  delay_s=delay_s, adapt_valves=adapt_valves,
-                                                 control_track_weight=control_track_weight)
+                                                 control_track_weight=control_track_weight,
+                                                 offset_free=offset_free,
+                                                 window_rate_hz=window_rate_hz)
     raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}; got {kind!r}")

@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Array
 
 from artmuscle import __version__
+from artmuscle.control.disturbance import DisturbanceState
 from artmuscle.control.mpc import make_controller
 from artmuscle.controller import Controller
 from artmuscle.errors import SolverError, check_range
@@ -137,6 +138,10 @@ def _run_chunk(context: tuple[Any, ...], start: int, plants: mm.MismatchedPlant,
                         else np.zeros(b, dtype=int))}
     if getattr(cs, "valves", None) is not None:  # MPC with valve adaptation
         out["valve_scale"] = np.asarray(cs.valves.scale)
+    dist = cs if isinstance(cs, DisturbanceState) else getattr(cs, "disturbance", None)
+    if dist is not None:  # offset-free: one filter for the torque bias and the valves
+        out["valve_scale"] = np.asarray(dist.valve_scale)
+        out["torque_bias_nm"] = np.asarray(dist.torque_bias_nm)
     return out
 
 
@@ -237,6 +242,8 @@ def _assemble(task: Task, sol: Solution, name: str, parts: list[dict[str, Any]],
     extra: dict[str, Any] = {"ys_first": parts[0]["ys_first"], "chunks": len(parts)}
     if "valve_scale" in parts[0]:
         extra["valve_scale_estimate"] = np.concatenate([p["valve_scale"] for p in parts])
+    if "torque_bias_nm" in parts[0]:
+        extra["torque_bias_estimate_nm"] = np.concatenate([p["torque_bias_nm"] for p in parts])
     return MonteCarloResult(
         controller=name, task=task, metrics=np.asarray(task_metric(task, jnp.asarray(xs[:, -1]))),
         nominal_metric=float(task_metric(task, sol.xs[-1])), ts=parts[0]["ts"],
@@ -339,6 +346,10 @@ class Study:
             est = self.result.extra["valve_scale_estimate"]
             doc["valve_scale_estimate_mean"] = est.mean(axis=0).tolist()
             doc["valve_scale_estimate_std"] = est.std(axis=0).tolist()
+        if "torque_bias_estimate_nm" in self.result.extra:
+            est = self.result.extra["torque_bias_estimate_nm"]
+            doc["torque_bias_estimate_mean_nm"] = est.mean(axis=0).tolist()
+            doc["torque_bias_estimate_std_nm"] = est.std(axis=0).tolist()
         return doc
 
 
@@ -346,14 +357,17 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
               samples: int = 16, seed: int = 0, rate_hz: float = 100.0, horizon_s: float = 0.5,
               iterations: int = 1, timed_ticks: int | None = 200,
               delay_s: float = 0.0, adapt_valves: bool = False,
-              control_track_weight: float = 1.0, chunk_size: int | None = None,
+              control_track_weight: float = 1.0, offset_free: bool = False,
+              chunk_size: int | None = None,
               out_dir: str | Path | None = None, workers: int = 0,
               ray_address: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> Study:
     """Build ``controller_name`` for the solved task, run the Monte-Carlo, time the ticks.
 
     MPC options: ``delay_s`` the command delay it compensates (0 = none), ``adapt_valves``
-    online valve adaptation, ``control_track_weight`` the weight of ``|u - u*|^2`` (1/bar^2).
+    online valve adaptation, ``control_track_weight`` the weight of ``|u - u*|^2`` (1/bar^2),
+    ``offset_free`` the disturbance filter (torque bias and valves, MPC and gains;
+    :mod:`artmuscle.control.disturbance`).
     ``chunk_size``, ``out_dir``, ``workers``, ``ray_address``, ``progress``: how the samples
     are run (:func:`run_monte_carlo`); one batch is capped at 4096 samples, a chunked run at
     ``MAX_SAMPLES``."""
@@ -365,7 +379,8 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
     controller = make_controller(controller_name, task, sol, horizon_s=horizon_s,
                                  rate_hz=rate_hz, iterations=iterations, delay_s=delay_s,
                                  adapt_valves=adapt_valves,
-                                 control_track_weight=control_track_weight)
+                                 control_track_weight=control_track_weight,
+                                 offset_free=offset_free)
     dt = 1.0 / rate_hz
     res = run_monte_carlo(task, sol, controller, controller_name, config, samples, seed, dt,
                           chunk_size=chunk_size, out_dir=out_dir, workers=workers,
@@ -374,7 +389,7 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
     res.extra["settings"] = {"rate_hz": rate_hz, "horizon_s": horizon_s, "seed": seed,
                              "iterations_per_tick": iterations,
                              "delay_compensation_ms": 1e3 * delay_s,
-                             "adapt_valves": adapt_valves,
+                             "adapt_valves": adapt_valves, "offset_free": offset_free,
                              "control_track_weight": control_track_weight,
                              "chunk_size": chunk_size or samples, "chunks": res.extra["chunks"],
                              "chunks_computed": res.extra["chunks_computed"],
