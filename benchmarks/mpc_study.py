@@ -72,6 +72,8 @@ def main() -> None:
     ap.add_argument("--rate-hz", type=float, default=100.0)
     ap.add_argument("--horizon-s", type=float, default=0.5)
     ap.add_argument("--iterations", type=int, default=1)
+    ap.add_argument("--window-rate-hz", type=float, default=None,
+                    help="MPC window grid (default: --rate-hz)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--delay-ms", type=float, default=0.0,
                     help="command delay the MPC compensates (0: none)")
@@ -116,6 +118,7 @@ def main() -> None:
             offset_free = (flag == "of" or args.offset_free) and kind != "open-loop"
             t0 = time.perf_counter()
             st = run_study(task, sol, kind, cfg, offset_free=offset_free,
+                           window_rate_hz=args.window_rate_hz,
                            samples=args.samples, seed=args.seed,
                            rate_hz=args.rate_hz, horizon_s=args.horizon_s,
                            iterations=args.iterations, timed_ticks=args.timed_ticks,

@@ -33,6 +33,7 @@ def _last_json(text: str) -> dict:
     (["throw", "--horizon-s", "-1"], "--horizon-s"),
     (["reach", "--delay-ms", "-5"], "--delay-ms"),
     (["throw", "--control-weight", "-1"], "--control-weight"),
+    (["reach", "--rate-hz", "1000", "--window-rate-hz", "300"], "--window-rate-hz"),
 ])
 def test_bad_input_exits_2_naming_the_flag(args, flag):
     result = CliRunner().invoke(app, ["mpc", *args, "--json"])
@@ -84,4 +85,19 @@ def test_adapt_valves_reports_the_estimate():
     doc = _last_json(_stdout(result))
     assert doc["adapt_valves"] is True and doc["control_track_weight"] == 0.01
     assert doc["valve_scale_estimate_mean"] == pytest.approx([1.0] * 4, abs=0.01)
+    assert doc["task_metric_mean"] == pytest.approx(doc["nominal_metric"], rel=0.02)
+
+
+@pytest.mark.slow
+def test_offset_free_gains_report_the_estimates():
+    """--offset-free on the gains, plant = the model: the filter finds no torque bias and
+    valves at 1, the task as nominal; the JSON says so."""
+    result = CliRunner().invoke(app, [
+        "mpc", "max-ee-speed", "--controller", "feedback", "--mismatch", "none",
+        "--samples", "1", "--offset-free", "--json"])
+    assert result.exit_code == 0, result.output
+    doc = _last_json(_stdout(result))
+    assert doc["offset_free"] is True
+    assert doc["torque_bias_estimate_mean_nm"] == pytest.approx([0.0, 0.0], abs=0.02)
+    assert doc["valve_scale_estimate_mean"] == pytest.approx([1.0] * 4, abs=0.02)
     assert doc["task_metric_mean"] == pytest.approx(doc["nominal_metric"], rel=0.02)

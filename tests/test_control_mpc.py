@@ -58,6 +58,33 @@ def test_window_freezes_after_the_task_end(solved):
     assert float(term(x_mid)) == pytest.approx(0.0, abs=1e-9)
 
 
+def test_window_on_a_coarser_grid_ends_at_the_task_end(solved):
+    """A fractional number of steps left (a window grid coarser than the tick rate): the
+    last active step is the fraction, so the window ends at ``T`` exactly; the plan tracked
+    is interpolated between its knots."""
+    task, sol = solved
+    ocp, us_plan, total = mpc.window_problem(task, sol, horizon_s=0.1, rate_hz=100.0)
+    x0 = jnp.concatenate([sol.xs[-4], jnp.array([2.5])])
+    xs = ocp.rollout(us_plan[:10], x0)
+    moved = np.abs(np.diff(np.asarray(xs[:, :-1]), axis=0)).max(axis=1)
+    assert np.all(moved[:3] > 0) and np.all(moved[3:] == 0)
+    step = ocp.dynamics.step
+    x = sol.xs[-4]
+    for h in (0.01, 0.01, 0.005):
+        x = type(step)(step.continuous, h, step.substeps)(x, us_plan[0])
+    np.testing.assert_allclose(xs[3, :-1], x, rtol=1e-12, atol=1e-9)
+    run = ocp.running_cost.terms[0]
+    x_mid = jnp.concatenate([0.5 * (sol.xs[5] + sol.xs[6]), jnp.array([total - 5.5])])
+    assert float(run.__call__(x_mid, run.us_ref[5])) == pytest.approx(
+        float(task.ocp.running_cost(x_mid[:-1], run.us_ref[5])), rel=1e-9, abs=1e-12)
+    with pytest.raises(InputError, match="--window-rate-hz must divide"):
+        mpc.make_controller("mpc", task, sol, rate_hz=1000.0, window_rate_hz=300.0)
+    ctrl = mpc.make_controller("mpc", task, sol, rate_hz=1000.0, window_rate_hz=100.0,
+                               horizon_s=0.2)
+    assert ctrl.ticks_per_step == 10 and ctrl.ocp.N == 20
+    assert ctrl.total_steps == 10 * task.ocp.N
+
+
 def test_bad_options(solved):
     task, sol = solved
     with pytest.raises(InputError, match="--controller"):
@@ -116,8 +143,11 @@ def test_commands_stay_in_bounds_on_a_severe_plant(solved):
     task, sol = solved
     plants = mm.sample_plants(task.arm, mm.PRESETS["severe"], 2, seed=1)
     lo, hi = task.arm.pressure_bounds_pa
-    for kind in mpc.CONTROLLERS:
-        ctrl = mpc.make_controller(kind, task, sol, horizon_s=0.2, rate_hz=100.0)
+    variants = [(k, {}) for k in mpc.CONTROLLERS] + [
+        ("feedback", {"offset_free": True, "delay_s": 0.05}),
+        ("mpc", {"offset_free": True, "delay_s": 0.05})]
+    for kind, options in variants:
+        ctrl = mpc.make_controller(kind, task, sol, horizon_s=0.2, rate_hz=100.0, **options)
         run = eqx.filter_vmap(lambda p, k, c=ctrl: mm.closed_loop(
             p, c, task.ocp.x0, float(task.ocp.dt_s), task.ocp.N, k))
         tr = run(plants, jax.random.split(jax.random.PRNGKey(2), 2))

@@ -85,6 +85,13 @@ OffsetFreeOption = typer.Option(
          "under a constant model error (implies the valve estimate of --adapt-valves).")
 
 
+WindowRateOption = typer.Option(
+    None, "--window-rate-hz",
+    help="MPC: the window's grid, Hz (default: --rate-hz, which must be a multiple of it): "
+         "e.g. --rate-hz 1000 --window-rate-hz 100, one iteration per 1 ms tick on a 10 ms "
+         "grid.")
+
+
 ChunkOption = typer.Option(64, "--chunk-size",
                            help="Samples per vmap batch (0: all in one batch, at most 4096 "
                                 "samples). Chunks are stored under --out/montecarlo/ by a hash "
@@ -104,10 +111,10 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
          rate_hz: float, horizon_s: float, seed: int, out: Path | None, json_out: bool,
          delay_ms: float, adapt_valves: bool = False, control_weight: float = 1.0,
          chunk_size: int = 0, workers: int = 0, ray_address: str | None = None,
-         offset_free: bool = False) -> None:
+         offset_free: bool = False, window_rate_hz: float | None = None) -> None:
     def go() -> None:
         from artmuscle.config import load_robot
-        from artmuscle.control.mpc import CONTROLLERS
+        from artmuscle.control.mpc import CONTROLLERS, window_grid
         from artmuscle.errors import InputError, check_range
         from artmuscle.ocp.ilqr import solve
         from artmuscle.robustness.mismatch import load_mismatch
@@ -120,12 +127,13 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         check_range("--chunk-size", chunk_size, 0, 4096)
         check_range("--samples", samples, 1, MAX_SAMPLES if chunk_size else 4096)
         check_range("--workers", workers, 0, 1024)
-        check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
+        window_grid(rate_hz, window_rate_hz)  # --rate-hz and --window-rate-hz
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
         check_range("--delay-ms", delay_ms, 0.0, 200.0, unit="ms")
         check_range("--control-weight", control_weight, 0.0, 1e6, unit="1/bar^2")
         mpc_only = {"--delay-ms": delay_ms > 0.0, "--adapt-valves": adapt_valves,
-                    "--control-weight": control_weight != 1.0}
+                    "--control-weight": control_weight != 1.0,
+                    "--window-rate-hz": window_rate_hz is not None}
         if offset_free and controller == "feedback":
             mpc_only.pop("--delay-ms")  # the gains' filter takes the delay too
         mpc_only["--offset-free"] = offset_free and controller == "open-loop"
@@ -153,7 +161,7 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
                 task, sol, controller, cfg, samples=samples, seed=seed, rate_hz=rate_hz,
                 horizon_s=horizon_s, delay_s=1e-3 * delay_ms, adapt_valves=adapt_valves,
                 control_track_weight=control_weight, offset_free=offset_free,
-                chunk_size=chunk_size or None,
+                window_rate_hz=window_rate_hz, chunk_size=chunk_size or None,
                 out_dir=None if out_dir is None else out_dir / "montecarlo",
                 workers=workers, ray_address=ray_address,
                 progress=lambda done, total: bar.update(tid, completed=done, total=total))
@@ -184,9 +192,10 @@ def _command(task_name: str) -> Callable[..., None]:
                 adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
                 chunk_size: int = ChunkOption, workers: int = WorkersOption,
                 ray_address: str | None = RayOption, offset_free: bool = OffsetFreeOption,
+                window_rate_hz: float | None = WindowRateOption,
                 out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
         _run(task_name, robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
              json_out, delay_ms, adapt_valves, control_weight, chunk_size, workers,
-             ray_address, offset_free)
+             ray_address, offset_free, window_rate_hz)
 
     return command

@@ -89,12 +89,17 @@ class TorqueBiased(eqx.Module):
         return f.at[n:2 * n].add(a), fx.at[n:2 * n, :n].add(a_q), fu
 
 
-def bias_compensation(plant: eqx.Module, q: Array, u: Array, torque_bias_nm: Array) -> Array:
+def bias_compensation(plant: eqx.Module, q: Array, u: Array, torque_bias_nm: Array,
+                      u_lower: Array | None = None, u_upper: Array | None = None,
+                      rounds: int = 3) -> Array:
     """The least-norm control change ``du`` ``(nu,)`` whose muscle torque cancels ``tau_d``.
 
     ``du = -J^T (J J^T)^-1 tau_d`` with ``J = dT/du`` ``(n, nu)`` at joint angles ``q`` and
     held pressures ``P = Pdes(u)`` (a steady state), ``plant`` a
-    :class:`~artmuscle.tasks.ControlledArm` (controls in its units: bar).
+    :class:`~artmuscle.tasks.ControlledArm` (controls in its units: bar). With bounds
+    ``u_lower``/``u_upper`` ``(nu,)``, ``u + du`` is kept inside them: ``rounds`` passes clip
+    it and put the torque still missing on the controls left free (a muscle at 0 bar cannot
+    pull less: its antagonist pushes more).
     """
     arm = plant.arm
 
@@ -103,8 +108,19 @@ def bias_compensation(plant: eqx.Module, q: Array, u: Array, torque_bias_nm: Arr
 
     jac = jax.jacfwd(torque)(u)
     n = jac.shape[0]
-    gram = jac @ jac.T + 1e-12 * jnp.eye(n, dtype=jac.dtype)
-    return -jac.T @ jnp.linalg.solve(gram, torque_bias_nm)
+
+    def least_norm(j: Array, r: Array) -> Array:
+        return j.T @ jnp.linalg.solve(j @ j.T + 1e-9 * jnp.eye(n, dtype=j.dtype), r)
+
+    du = least_norm(jac, -torque_bias_nm)
+    if u_lower is None or u_upper is None:
+        return du
+    for _ in range(rounds):
+        du = jnp.clip(u + du, u_lower, u_upper) - u
+        v = u + du
+        free = ((v > u_lower + 1e-9) & (v < u_upper - 1e-9)).astype(jac.dtype)
+        du = du + least_norm(jac * free[None, :], -torque_bias_nm - jac @ du)
+    return jnp.clip(u + du, u_lower, u_upper) - u
 
 
 class DisturbanceState(eqx.Module):

@@ -50,7 +50,7 @@ from artmuscle.ocp.problem import DiscreteDynamics
 from artmuscle.tasks import ControlledArm, Task
 
 __all__ = ["GainScheduledReplay", "MPCState", "OpenLoopReplay", "RecedingHorizonILQR",
-           "make_controller", "resample_plan", "window_problem"]
+           "make_controller", "resample_plan", "window_grid", "window_problem"]
 
 CONTROLLERS = ("open-loop", "feedback", "mpc")
 
@@ -146,7 +146,8 @@ class GainScheduledReplay(Controller):
         if self.estimator is not None:
             cstate = self.estimator.update(cstate, x)
             x, d, _ = cstate.split(self.plant.arm.n_joints)
-            u_ref, x_ref = _offset_targets(self.plant, x, u_ref, x_ref, d)
+            u_ref, x_ref = _offset_targets(self.plant, x, u_ref, x_ref, d, self.u_lower,
+                                           self.u_upper)
         u = jnp.clip(u_ref + self.K[k] @ (x - x_ref), self.u_lower, self.u_upper)
         command = _clamp_pa(self.plant, self.plant.pressures_pa(u))
         if self.estimator is not None:
@@ -155,10 +156,11 @@ class GainScheduledReplay(Controller):
 
 
 def _offset_targets(plant: ControlledArm, x: Array, u_ref: Array, x_ref: Array,
-                    torque_bias_nm: Array) -> tuple[Array, Array]:
+                    torque_bias_nm: Array, u_lower: Array, u_upper: Array
+                    ) -> tuple[Array, Array]:
     """The reference shifted by the bias compensation: ``(u* + du, x* + [0, 0, dP, 0])``."""
     n = plant.arm.n_joints
-    du = bias_compensation(plant, x[:n], u_ref, torque_bias_nm)
+    du = bias_compensation(plant, x[:n], u_ref, torque_bias_nm, u_lower, u_upper)
     dp = plant.pressures_pa(u_ref + du) - plant.pressures_pa(u_ref)
     return u_ref + du, x_ref.at[..., 2 * n:4 * n].add(dp)
 
@@ -327,6 +329,23 @@ def window_problem(task: Task, sol: Solution, *, horizon_s: float, rate_hz: floa
     return ocp, us_ref, total
 
 
+def window_grid(rate_hz: float, window_rate_hz: float | None) -> tuple[float, int]:
+    """``(grid_hz, ticks_per_step)`` of an MPC at ``rate_hz`` whose window's grid is
+    ``window_rate_hz`` (``None``: the tick rate).
+
+    Raises:
+        InputError: a grid outside ``[1, rate_hz]`` Hz or not dividing ``rate_hz``.
+    """
+    check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
+    grid_hz = float(rate_hz if window_rate_hz is None else window_rate_hz)
+    check_range("--window-rate-hz", grid_hz, 1.0, rate_hz, unit="Hz")
+    m = round(rate_hz / grid_hz)
+    if abs(m * grid_hz - rate_hz) > 1e-9 * rate_hz:
+        raise InputError(f"--window-rate-hz must divide --rate-hz (a whole number of ticks "
+                         f"per window step); got {grid_hz} Hz and {rate_hz} Hz")
+    return grid_hz, m
+
+
 class MPCState(eqx.Module):
     """Receding-horizon controller state.
 
@@ -407,12 +426,7 @@ class RecedingHorizonILQR(Controller):
         """The MPC of a solved task; ``rate_hz`` is the tick rate, ``window_rate_hz`` the
         window's grid (default: ``rate_hz``; ``rate_hz`` must be a multiple of it)."""
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
-        grid_hz = rate_hz if window_rate_hz is None else window_rate_hz
-        check_range("--window-rate-hz", grid_hz, 1.0, max(rate_hz, 1.0), unit="Hz")
-        m = round(rate_hz / grid_hz)
-        if abs(m * grid_hz - rate_hz) > 1e-9 * rate_hz:
-            raise InputError(f"--rate-hz must be a multiple of --window-rate-hz; got "
-                             f"{rate_hz} Hz and {grid_hz} Hz")
+        grid_hz, m = window_grid(rate_hz, window_rate_hz)
         check_range("--delay-ms", 1e3 * delay_s, 0.0, 200.0, unit="ms")
         check_range("--control-weight", control_track_weight, 0.0, 1e6, unit="1/bar^2")
         ocp, us_plan, total = window_problem(task, sol, horizon_s=horizon_s, rate_hz=grid_hz,
@@ -475,7 +489,8 @@ class RecedingHorizonILQR(Controller):
         model = TorqueBiased(ControlledArm(arm, self.plant.input_map), bias)
         # the steady-state target: the plan's controls and pressures shifted to cancel the bias
         u_now = cstate.us[0]
-        u_ref, x_ref = _offset_targets(self.plant, x, u_now, jnp.zeros_like(x), bias)
+        u_ref, x_ref = _offset_targets(self.plant, x, u_now, jnp.zeros_like(x), bias,
+                                       window.u_lower, window.u_upper)
         window = eqx.tree_at(
             lambda o: (o.dynamics.step.continuous, o.running_cost.terms[0].u_shift,
                        o.running_cost.terms[0].x_shift,

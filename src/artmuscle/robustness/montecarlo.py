@@ -358,7 +358,7 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
               iterations: int = 1, timed_ticks: int | None = 200,
               delay_s: float = 0.0, adapt_valves: bool = False,
               control_track_weight: float = 1.0, offset_free: bool = False,
-              chunk_size: int | None = None,
+              window_rate_hz: float | None = None, chunk_size: int | None = None,
               out_dir: str | Path | None = None, workers: int = 0,
               ray_address: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> Study:
@@ -367,7 +367,8 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
     MPC options: ``delay_s`` the command delay it compensates (0 = none), ``adapt_valves``
     online valve adaptation, ``control_track_weight`` the weight of ``|u - u*|^2`` (1/bar^2),
     ``offset_free`` the disturbance filter (torque bias and valves, MPC and gains;
-    :mod:`artmuscle.control.disturbance`).
+    :mod:`artmuscle.control.disturbance`), ``window_rate_hz`` the MPC window's grid (default:
+    ``rate_hz``).
     ``chunk_size``, ``out_dir``, ``workers``, ``ray_address``, ``progress``: how the samples
     are run (:func:`run_monte_carlo`); one batch is capped at 4096 samples, a chunked run at
     ``MAX_SAMPLES``."""
@@ -380,7 +381,7 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
                                  rate_hz=rate_hz, iterations=iterations, delay_s=delay_s,
                                  adapt_valves=adapt_valves,
                                  control_track_weight=control_track_weight,
-                                 offset_free=offset_free)
+                                 offset_free=offset_free, window_rate_hz=window_rate_hz)
     dt = 1.0 / rate_hz
     res = run_monte_carlo(task, sol, controller, controller_name, config, samples, seed, dt,
                           chunk_size=chunk_size, out_dir=out_dir, workers=workers,
@@ -390,6 +391,7 @@ def run_study(task: Task, sol: Solution, controller_name: str, config: mm.Mismat
                              "iterations_per_tick": iterations,
                              "delay_compensation_ms": 1e3 * delay_s,
                              "adapt_valves": adapt_valves, "offset_free": offset_free,
+                             "window_rate_hz": window_rate_hz or rate_hz,
                              "control_track_weight": control_track_weight,
                              "chunk_size": chunk_size or samples, "chunks": res.extra["chunks"],
                              "chunks_computed": res.extra["chunks_computed"],
