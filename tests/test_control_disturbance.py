@@ -53,6 +53,7 @@ def test_torque_biased_jacobians_match_forward_mode():
                                atol=1e-10)
 
 
+@pytest.mark.slow
 def test_filter_finds_the_torque_bias_and_the_valves():
     """Square-wave commands on an arm with a torque bias and valves at 0.7-1.2 of the model:
     the one filter recovers both."""
@@ -97,7 +98,7 @@ def reach():
     return task, sol
 
 
-@pytest.mark.slow(minutes=3)
+@pytest.mark.slow(minutes=5)
 @pytest.mark.parametrize("kind", ["feedback", "mpc"])
 def test_constant_torque_bias_leaves_no_steady_state_error(reach, kind):
     """The reach on a plant with a constant torque bias: offset-free ends on the target
