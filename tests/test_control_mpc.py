@@ -138,7 +138,7 @@ def test_mpc_falls_back_to_the_last_good_plan(solved, adapt):
     assert int(cs.iterations) > iterations_before
 
 
-@pytest.mark.slow
+@pytest.mark.slow(minutes=3)
 def test_commands_stay_in_bounds_on_a_severe_plant(solved):
     task, sol = solved
     plants = mm.sample_plants(task.arm, mm.PRESETS["severe"], 2, seed=1)
