@@ -78,6 +78,20 @@ ControlWeightOption = typer.Option(1.0, "--control-weight",
                                         "(lower: freer to re-plan; docs/mpc.md).")
 
 
+OffsetFreeOption = typer.Option(
+    False, "--offset-free",
+    help="MPC and feedback: estimate a per-joint torque bias and the valve factors in one "
+         "augmented-state filter and plan (or compensate) with them: no steady-state error "
+         "under a constant model error (implies the valve estimate of --adapt-valves).")
+
+
+WindowRateOption = typer.Option(
+    None, "--window-rate-hz",
+    help="MPC: the window's grid, Hz (default: --rate-hz, which must be a multiple of it): "
+         "e.g. --rate-hz 1000 --window-rate-hz 100, one iteration per 1 ms tick on a 10 ms "
+         "grid.")
+
+
 ChunkOption = typer.Option(64, "--chunk-size",
                            help="Samples per vmap batch (0: all in one batch, at most 4096 "
                                 "samples). Chunks are stored under --out/montecarlo/ by a hash "
@@ -96,10 +110,11 @@ def register(app: typer.Typer) -> None:
 def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: int,
          rate_hz: float, horizon_s: float, seed: int, out: Path | None, json_out: bool,
          delay_ms: float, adapt_valves: bool = False, control_weight: float = 1.0,
-         chunk_size: int = 0, workers: int = 0, ray_address: str | None = None) -> None:
+         chunk_size: int = 0, workers: int = 0, ray_address: str | None = None,
+         offset_free: bool = False, window_rate_hz: float | None = None) -> None:
     def go() -> None:
         from artmuscle.config import load_robot
-        from artmuscle.control.mpc import CONTROLLERS
+        from artmuscle.control.mpc import CONTROLLERS, window_grid
         from artmuscle.errors import InputError, check_range
         from artmuscle.ocp.ilqr import solve
         from artmuscle.robustness.mismatch import load_mismatch
@@ -112,17 +127,22 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         check_range("--chunk-size", chunk_size, 0, 4096)
         check_range("--samples", samples, 1, MAX_SAMPLES if chunk_size else 4096)
         check_range("--workers", workers, 0, 1024)
-        check_range("--rate-hz", rate_hz, 1.0, 2000.0, unit="Hz")
+        window_grid(rate_hz, window_rate_hz)  # --rate-hz and --window-rate-hz
         check_range("--horizon-s", horizon_s, 0.0, 10.0, low_open=True, unit="s")
         check_range("--delay-ms", delay_ms, 0.0, 200.0, unit="ms")
         check_range("--control-weight", control_weight, 0.0, 1e6, unit="1/bar^2")
         mpc_only = {"--delay-ms": delay_ms > 0.0, "--adapt-valves": adapt_valves,
-                    "--control-weight": control_weight != 1.0}
+                    "--control-weight": control_weight != 1.0,
+                    "--window-rate-hz": window_rate_hz is not None}
+        if offset_free and controller == "feedback":
+            mpc_only.pop("--delay-ms")  # the gains' filter takes the delay too
+        mpc_only["--offset-free"] = offset_free and controller == "open-loop"
         for flag, given in mpc_only.items():
             if given and controller != "mpc":
                 err_console.print(f"warning: {flag} is ignored by --controller {controller}")
-        if adapt_valves and delay_ms == 0.0 and controller == "mpc":
-            err_console.print("warning: --adapt-valves takes each command to act at once "
+        if delay_ms == 0.0 and ((adapt_valves and controller == "mpc")
+                                or (offset_free and controller != "open-loop")):
+            err_console.print("warning: the valve estimate takes each command to act at once "
                               "(--delay-ms 0); on valves with a delay the estimate is biased "
                               "low (docs/mpc.md)")
         cfg = load_mismatch(mismatch)
@@ -140,7 +160,8 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
             study = run_study(
                 task, sol, controller, cfg, samples=samples, seed=seed, rate_hz=rate_hz,
                 horizon_s=horizon_s, delay_s=1e-3 * delay_ms, adapt_valves=adapt_valves,
-                control_track_weight=control_weight, chunk_size=chunk_size or None,
+                control_track_weight=control_weight, offset_free=offset_free,
+                window_rate_hz=window_rate_hz, chunk_size=chunk_size or None,
                 out_dir=None if out_dir is None else out_dir / "montecarlo",
                 workers=workers, ray_address=ray_address,
                 progress=lambda done, total: bar.update(tid, completed=done, total=total))
@@ -170,10 +191,11 @@ def _command(task_name: str) -> Callable[..., None]:
                 seed: int = SeedOption, delay_ms: float = DelayOption,
                 adapt_valves: bool = AdaptOption, control_weight: float = ControlWeightOption,
                 chunk_size: int = ChunkOption, workers: int = WorkersOption,
-                ray_address: str | None = RayOption,
+                ray_address: str | None = RayOption, offset_free: bool = OffsetFreeOption,
+                window_rate_hz: float | None = WindowRateOption,
                 out: Path | None = OutOption, json_out: bool = JsonOption) -> None:
         _run(task_name, robot, controller, mismatch, samples, rate_hz, horizon_s, seed, out,
              json_out, delay_ms, adapt_valves, control_weight, chunk_size, workers,
-             ray_address)
+             ray_address, offset_free, window_rate_hz)
 
     return command
