@@ -251,9 +251,26 @@ class Arm(eqx.Module):
             return f, fx, fu
         n = self.n_joints
         q, dq, p, dp = self.split_state(x)
+        # every joint's torque (and each muscle's wn) depends on that joint's own q, dq and
+        # pressures only: their Jacobians are diagonal, one forward-mode direction each
+        def torques(qq, vv, pp):
+            return (self.muscle_torques(qq, pp) - joint_mod.friction_torque(vv, self.joints),
+                    self.natural_frequencies(qq))
 
-        (a_q, a_dq, a_p), ddq = jacobians_and_value(self.joint_accelerations, q, dq, p)
-        (dwn_dq,), wn = jacobians_and_value(self.natural_frequencies, q)  # (2n, n), (2n,)
+        ones, zn, zm = jnp.ones(n, x.dtype), jnp.zeros(n, x.dtype), jnp.zeros(2 * n, x.dtype)
+        agonist = _interleave(ones, zn)
+        (tau, wn), (d_tau, d_wn) = jax.vmap(
+            lambda tq, tv, tp: jax.jvp(torques, (q, dq, p), (tq, tv, tp)),
+            out_axes=(None, 0))(jnp.stack([ones, zn, zn, zn]), jnp.stack([zn, ones, zn, zn]),
+                                jnp.stack([zm, zm, agonist, 1.0 - agonist]))
+        eye_n = jnp.eye(n, dtype=x.dtype)
+        dtau = jnp.concatenate([eye_n * d_tau[0], eye_n * d_tau[1],
+                                _interleave(eye_n * d_tau[2], eye_n * d_tau[3])], axis=1)
+        lin = chain_mod.forward_dynamics_linearisation(self.chain, q, dq, tau)
+        ddq = lin.ddq
+        jac = lin.acceleration_jacobian(dtau)
+        a_q, a_dq, a_p = jac[:, :n], jac[:, n:2 * n], jac[:, 2 * n:]
+        dwn_dq = jnp.repeat(eye_n, 2, axis=0) * d_wn[0][:, None]  # (2n, n)
         ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
         # ddP = wn^2 (Pdes - P) - 2 wn dP
         dddp_dwn = 2.0 * wn * (pressure_des_pa - p) - 2.0 * dp
@@ -269,9 +286,59 @@ class Arm(eqx.Module):
         fu = jnp.concatenate([jnp.zeros((2 * n, 2 * n), x.dtype), z_mm, jnp.diag(wn**2)])
         return jnp.concatenate([dq, ddq, dp, ddp]), fx, fu
 
-    def step(self, x: Array, pressure_des_pa: Array, dt_s: ArrayLike) -> Array:
-        """One RK4 step of length ``dt_s`` with the command held (zero-order hold)."""
-        return rk4(self.dynamics, 0.0, x, pressure_des_pa, dt_s)
+    def step(self, x: Array, pressure_des_pa: Array, dt_s: ArrayLike,
+             implicit_damping: bool = False) -> Array:
+        """One RK4 step of length ``dt_s`` with the command held (zero-order hold).
+
+        ``implicit_damping`` (static): Strang splitting of the joints' viscous friction
+        ``fv dq``, the stiff part of a chain with light links: half a step of
+        :meth:`damping_step`, the RK4 step of the arm without viscous friction
+        (:meth:`without_damping`), half a step of :meth:`damping_step`. Second order; stable
+        at 0.01 s on the 7-DoF arm, where plain RK4 needs 0.005 s or less (docs/ilqr.md).
+        """
+        if not implicit_damping:
+            return rk4(self.dynamics, 0.0, x, pressure_des_pa, dt_s)
+        x = self.damping_step(x, 0.5 * dt_s)
+        x = rk4(self.without_damping().dynamics, 0.0, x, pressure_des_pa, dt_s)
+        return self.damping_step(x, 0.5 * dt_s)
+
+    def without_damping(self) -> Arm:
+        """A copy without the joints' viscous friction (``fv = 0``): the explicit part of
+        the split step (:meth:`step` with ``implicit_damping``)."""
+        return eqx.tree_at(lambda a: a.joints.damping_nms_rad, self,
+                           jnp.zeros_like(self.joints.damping_nms_rad))
+
+    def damping_step(self, x: Array, dt_s: ArrayLike) -> Array:
+        """The state ``(nx,)`` after ``dt_s`` of viscous friction alone,
+        ``M(q) d(dq)/dt = -fv dq`` at frozen ``q`` (the held joints stay still):
+        :func:`artmuscle.model.chain.implicit_damping_flow`. Only ``dq`` changes."""
+        n = self.n_joints
+        return x.at[n:2 * n].set(self._damped_rates(x[:n], x[n:2 * n], dt_s))
+
+    def damping_step_linearised(self, x: Array, dt_s: ArrayLike
+                                ) -> tuple[Array, Callable[[Array], Array]]:
+        """:meth:`damping_step` and its Jacobian as a map on tangents ``(nx, m) -> (nx, m)``
+        (only the ``dq`` rows change, through ``q`` and ``dq``: ``2n`` forward-mode
+        directions)."""
+        n = self.n_joints
+        (j_q, j_dq), dq_new = jacobians_and_value(
+            lambda q, dq: self._damped_rates(q, dq, dt_s), x[:n], x[n:2 * n])
+
+        def apply(dx: Array) -> Array:
+            return dx.at[n:2 * n].set(j_q @ dx[:n] + j_dq @ dx[n:2 * n])
+
+        return x.at[n:2 * n].set(dq_new), apply
+
+    def _damped_rates(self, q: Array, dq: Array, dt_s: ArrayLike) -> Array:
+        m = chain_mod.mass_matrix(self.chain, q)
+        damping = self.joints.damping_nms_rad
+        moving = self.moving_joints
+        if moving is None:
+            return chain_mod.implicit_damping_flow(m, damping, dq, dt_s)
+        idx = np.asarray(moving, dtype=int)
+        free = chain_mod.implicit_damping_flow(m[np.ix_(idx, idx)], damping[idx], dq[idx],
+                                               dt_s)
+        return jnp.zeros_like(dq).at[idx].set(free)
 
     # ------------------------------------------------------------------ kinematics
     def ee_position(self, q: Array) -> Array:

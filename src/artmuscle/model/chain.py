@@ -30,7 +30,8 @@ from artmuscle.model import chain_planar
 
 
 def solve_spd(m: Array, b: Array) -> Array:
-    """Solve ``m x = b`` for a small symmetric positive-definite ``m`` ``(n, n)``.
+    """Solve ``m x = b`` for a small symmetric positive-definite ``m`` ``(n, n)``, ``b``
+    ``(n,)`` or ``(n, k)``.
 
     Cholesky factorisation and the two triangular solves unrolled in scalar operations (``n``
     is static): no LAPACK call, so it fuses, batches under ``vmap`` and differentiates cheaply.
@@ -269,14 +270,7 @@ def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array,
     (``ddq = 0`` there, their ``dq`` should be 0): the moving ones solve
     ``M_FF ddq_F = (tau - C dq - G)_F`` with the reduced mass matrix ``M_FF``.
     """
-    if chain.plane is not None:
-        pf = chain_planar.planar_frames(chain, q)
-        bias = chain_planar.inverse_dynamics(chain, pf, dq, jnp.zeros_like(dq), gravity=True)
-        m = chain_planar.mass_matrix(chain, pf)
-    else:
-        f = frames(chain, q)
-        bias = _inverse_dynamics(chain, f, dq, jnp.zeros_like(dq), gravity=True)
-        m = _mass_matrix(chain, f)
+    m, bias = _mass_matrix_and_bias(chain, q, dq)
     rhs = tau - bias
     if moving is not None:
         idx = np.asarray(moving, dtype=int)
@@ -285,10 +279,73 @@ def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array,
     return _solve_mass(m, rhs)
 
 
+#: Largest chain whose mass matrix is solved by the unrolled Cholesky of :func:`solve_spd`
+#: (LAPACK beyond). 7-DoF arm, vmapped over 100 states, measured in one run: the dynamics'
+#: Jacobian 81 -> 76 ms, a 100-step rollout 30.4 -> 27.9 ms (loaded machine).
+UNROLLED_SOLVE_MAX_N = 8
+
+
+def _mass_matrix_and_bias(chain: Chain, q: Array, dq: Array) -> tuple[Array, Array]:
+    """``(M(q), C(q, dq) dq + G(q))`` from one forward kinematics (planar or 3D)."""
+    if chain.plane is not None:
+        pf = chain_planar.planar_frames(chain, q)
+        bias = chain_planar.inverse_dynamics(chain, pf, dq, jnp.zeros_like(dq), gravity=True)
+        return chain_planar.mass_matrix(chain, pf), bias
+    f = frames(chain, q)
+    bias = _inverse_dynamics(chain, f, dq, jnp.zeros_like(dq), gravity=True)
+    return _mass_matrix(chain, f), bias
+
+
 def _solve_mass(m: Array, b: Array) -> Array:
-    """``m^-1 b`` for a mass matrix: unrolled Cholesky for small chains (no LAPACK call per
-    evaluation), LAPACK beyond 3 joints."""
-    return solve_spd(m, b) if m.shape[0] <= 3 else jnp.linalg.solve(m, b)
+    """``m^-1 b`` for a mass matrix, ``b`` ``(n,)`` or ``(n, k)``: unrolled Cholesky up to
+    :data:`UNROLLED_SOLVE_MAX_N` joints (no LAPACK call per evaluation), LAPACK beyond."""
+    return solve_spd(m, b) if m.shape[0] <= UNROLLED_SOLVE_MAX_N else jnp.linalg.solve(m, b)
+
+
+class ForwardDynamicsLinearisation(eqx.Module):
+    """Joint accelerations and what their derivatives are built from (no ``moving`` joints).
+
+    With ``ID(q, dq, ddq) = M ddq + C dq + G`` (:func:`inverse_dynamics`) and
+    ``ddq = M^-1 (tau - C dq - G)``, differentiating ``ID(q, dq, ddq(q, dq)) = tau`` gives
+    ``d ddq = M^-1 (d tau - dID/dq dq' - dID/d(dq) d(dq)')`` with ``ddq`` held
+    (Carpentier & Mansard 2018, "Analytical derivatives of rigid body dynamics"): forward
+    mode over the ``2n`` inputs of the Newton-Euler recursion instead of through the mass
+    matrix, its factorisation and the solve.
+
+    Attributes:
+        ddq: ``(n,)`` joint accelerations, rad/s^2.
+        m_inv: ``(n, n)`` inverse mass matrix, 1/(kg m^2).
+        did_dq: ``(n, n)`` ``dID/dq`` at ``ddq``, N m/rad.
+        did_ddq: ``(n, n)`` ``dID/d(dq)`` at ``ddq``, N m s/rad.
+    """
+
+    ddq: Array
+    m_inv: Array
+    did_dq: Array
+    did_ddq: Array
+
+    def acceleration_jacobian(self, dtau: Array) -> Array:
+        """``d ddq = M^-1 (dtau - dID/dq dq' - dID/d(dq) d(dq)')``: the Jacobian ``(n, m)``
+        of ``ddq`` for a Jacobian of the torques ``dtau`` ``(n, m)`` with respect to inputs
+        whose first ``2n`` are ``(q, dq)`` (the others enter through ``tau`` alone)."""
+        n = self.ddq.shape[0]
+        rigid = jnp.concatenate([self.did_dq, self.did_ddq], axis=1)
+        rigid = jnp.pad(rigid, ((0, 0), (0, dtau.shape[1] - 2 * n)))
+        return self.m_inv @ (dtau - rigid)
+
+
+def forward_dynamics_linearisation(chain: Chain, q: Array, dq: Array, tau: Array
+                                   ) -> ForwardDynamicsLinearisation:
+    """:func:`forward_dynamics` (all joints moving) and the parts of its Jacobian
+    (:class:`ForwardDynamicsLinearisation`), ``q, dq, tau`` ``(n,)``."""
+    n = chain.n
+    m, bias = _mass_matrix_and_bias(chain, q, dq)
+    m_inv = _solve_mass(m, jnp.eye(n, dtype=m.dtype))
+    m_inv = 0.5 * (m_inv + m_inv.T)
+    ddq = m_inv @ (tau - bias)
+    did_dq, did_ddq = jax.jacfwd(lambda qq, vv: inverse_dynamics(chain, qq, vv, ddq),
+                                 argnums=(0, 1))(q, dq)
+    return ForwardDynamicsLinearisation(ddq=ddq, m_inv=m_inv, did_dq=did_dq, did_ddq=did_ddq)
 
 
 def mechanical_energy(chain: Chain, q: Array, dq: Array) -> Array:
@@ -298,3 +355,21 @@ def mechanical_energy(chain: Chain, q: Array, dq: Array) -> Array:
     potential = -jnp.sum(chain.link_mass_kg * (f.coms @ chain.gravity_m_s2))
     potential = potential - chain.load_mass_kg * jnp.sum(f.ee * chain.gravity_m_s2)
     return kinetic + potential
+
+
+def implicit_damping_flow(m: Array, damping: Array, dq: Array, dt_s: ArrayLike) -> Array:
+    """Joint rates ``(n,)`` after ``dt_s`` of the viscous sub-flow ``M d(dq)/dt = -D dq``.
+
+    ``M`` ``(n, n)`` is frozen, ``D = diag(damping)`` ``(n,)`` (N m s/rad). Backward Euler
+    ``y(h) = (M + h D)^-1 M dq`` extrapolated (Richardson) from one step and two half steps,
+    ``2 y(h/2)^2 - y(h)``: second order and L-stable (amplification ``2/(1 - z/2)^2 -
+    1/(1 - z)``, ``z = -h lambda``, bounded by 1 and going to 0 for stiff modes), so it
+    damps the fast modes of a chain with light links (``lambda = D / M`` up to
+    ``1.5e4 s^-1`` on the 7-DoF arm) in one step of any length.
+    """
+    m_dq = m @ dq
+    half = m + (0.5 * dt_s) * jnp.diag(damping)
+    y_half = _solve_mass(half, m_dq)
+    y_two_halves = _solve_mass(half, m @ y_half)
+    y_full = _solve_mass(m + dt_s * jnp.diag(damping), m_dq)
+    return 2.0 * y_two_halves - y_full

@@ -56,16 +56,29 @@ class RK4Discretisation(DiscreteDynamics):
             callable module ``continuous(t, x, u)``.
         dt_s: step of the discrete problem, s (> 0).
         substeps: RK4 steps per ``dt_s`` (static), for stiff pressure dynamics.
+        implicit_damping: (static) split off the joints' viscous friction and integrate it
+            implicitly (Strang splitting, :meth:`artmuscle.model.arm.Arm.step`): the
+            stiff modes of light links no longer bound the step (the 7-DoF arm runs at
+            0.01 s). Needs ``continuous`` to have ``step(x, u, dt_s, implicit_damping)``,
+            ``without_damping()`` and ``damping_step_linearised(x, dt_s)`` (the arm).
     """
 
     continuous: Any
     dt_s: Array
     substeps: int = eqx.field(static=True)
+    implicit_damping: bool = eqx.field(static=True)
 
-    def __init__(self, continuous: Any, dt_s: ArrayLike, substeps: int = 1):
+    def __init__(self, continuous: Any, dt_s: ArrayLike, substeps: int = 1,
+                 implicit_damping: bool = False):
         if not (hasattr(continuous, "dynamics") or callable(continuous)):
             raise ConfigError("RK4Discretisation.continuous must have a dynamics(t, x, u) "
                               f"method or be callable; got {type(continuous).__name__}")
+        if implicit_damping and not hasattr(continuous, "damping_step_linearised"):
+            raise ConfigError("RK4Discretisation(implicit_damping=True) needs a model with "
+                              "step(x, u, dt_s, implicit_damping), without_damping() and "
+                              "damping_step_linearised(x, dt_s) (an Arm); got "
+                              f"{type(continuous).__name__}: use implicit_damping=False")
+        self.implicit_damping = bool(implicit_damping)
         if _is_concrete(dt_s):
             check_range("dt_s", float(dt_s), 0.0, None, low_open=True, unit="s")
         self.continuous = continuous
@@ -80,7 +93,10 @@ class RK4Discretisation(DiscreteDynamics):
         h = self.dt_s / self.substeps
         t = jnp.zeros((), dtype=x.dtype)
         for _ in range(self.substeps):
-            x = rk4(self._rate, t, x, u, h)
+            if self.implicit_damping:
+                x = self.continuous.step(x, u, h, implicit_damping=True)
+            else:
+                x = rk4(self._rate, t, x, u, h)
             t = t + h
         return x
 
@@ -101,12 +117,22 @@ class RK4Discretisation(DiscreteDynamics):
         dtype = x.dtype
         h = self.dt_s / self.substeps
 
+        # the split step (implicit_damping): damping half step, RK4 without it, half step
+        model = self.continuous.without_damping() if self.implicit_damping else self.continuous
+
+        def damping(xi, dxi):
+            if not self.implicit_damping:
+                return xi, dxi
+            xn, apply = self.continuous.damping_step_linearised(xi, 0.5 * h)
+            return xn, apply(dxi)
+
         def rate_and_jacobian(t, xi):
-            if hasattr(self.continuous, "dynamics_and_jacobians"):  # the model's own, exact
-                return self.continuous.dynamics_and_jacobians(t, xi, u)
+            if hasattr(model, "dynamics_and_jacobians"):  # the model's own, exact
+                return model.dynamics_and_jacobians(t, xi, u)
 
             def rate(xi_, u_):
-                k = self._rate(t, xi_, u_)
+                k = model.dynamics(t, xi_, u_) if hasattr(model, "dynamics") else model(
+                    t, xi_, u_)
                 return k, k
 
             (fx, fu), k = jax.jacfwd(rate, argnums=(0, 1), has_aux=True)(xi, u)
@@ -116,7 +142,7 @@ class RK4Discretisation(DiscreteDynamics):
         du_dz = jnp.concatenate([jnp.zeros((nu, nx), dtype), jnp.eye(nu, dtype=dtype)], 1)
 
         def substep(carry, i_sub):
-            x0, dx0 = carry  # state and its Jacobian d x / d z, (nx, nx + nu)
+            x0, dx0 = damping(*carry)  # state and its Jacobian d x / d z, (nx, nx + nu)
             t0 = i_sub * h
 
             def stage(c, coef):
@@ -128,7 +154,7 @@ class RK4Discretisation(DiscreteDynamics):
 
             init = (x0, dx0, jnp.zeros_like(x0), jnp.zeros_like(dx0))
             (_, _, acc, dacc), _ = jax.lax.scan(stage, init, (a_next, a_this, weights))
-            return (x0 + (h / 6.0) * acc, dx0 + (h / 6.0) * dacc), None
+            return damping(x0 + (h / 6.0) * acc, dx0 + (h / 6.0) * dacc), None
 
         dz = jnp.concatenate([jnp.eye(nx, dtype=dtype), jnp.zeros((nx, nu), dtype)], 1)
         (_, jac), _ = jax.lax.scan(substep, (x, dz), jnp.arange(self.substeps, dtype=dtype))
