@@ -8,7 +8,8 @@ Systems (N = 100 RK4 steps of 10 ms, Case II: every muscle pressure is a control
 - ``synthetic``: a 2-link planar arm in a vertical plane driven by 4 second-order pressure
   states through a Tondu-like nonlinear force map: 12 states, 4 controls.
 - ``thesis_arm_2dof`` / ``thesis_arm_7dof``: the robots of :mod:`artmuscle.config`
-  (12 states / 4 controls, 42 states / 14 controls).
+  (12 states / 4 controls, 42 states / 14 controls). The 7-DoF step is
+  ``RK4Discretisation(..., implicit_damping=True)`` (plain RK4 is unstable at 10 ms there).
 
 Each is a reach: terminal tracking of joint targets, effort about mid-range pressure and
 the joint-limit barrier of thesis eq. 4.11. The first solve compiles; the reported
@@ -129,7 +130,8 @@ def build_problem(system: str, N: int = 100, dt_s: float = 0.01):
     span = hi - lo
     target = qmin + (qmax - qmin) * jnp.linspace(0.55, 0.65, n)
     ocp = OptimalControlProblem(
-        RK4Discretisation(model, dt_s),
+        # 7-DoF: the light links' stiff damping is split off and integrated implicitly
+        RK4Discretisation(model, dt_s, implicit_damping=system == "thesis_arm_7dof"),
         WeightedSum({"effort": (1.0, QuadraticControl(1.0 / span ** 2, 0.5 * (lo + hi))),
                      "limits": (1e-3, ExponentialStateBarrier(qmin, qmax, 5.0,
                                                               index=tuple(range(n))))}),

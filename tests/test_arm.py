@@ -149,18 +149,20 @@ def test_pressure_ordering_agonist_flexes():
     assert float(q1[1]) > float(q0[1]) + 0.05
 
 
-@pytest.mark.parametrize(("robot", "substeps"), [("thesis_arm_2dof", 1),
-                                                 ("thesis_arm_2dof", 3),
-                                                 ("thesis_arm_7dof", 1)])
-def test_rk4_stage_jacobians_equal_autodiff_of_the_step(robot, substeps):
-    """The iLQR's hand-chained RK4 Jacobian is the derivative of the step it linearises."""
+@pytest.mark.parametrize(("robot", "substeps", "implicit_damping"),
+                         [("thesis_arm_2dof", 1, False), ("thesis_arm_2dof", 3, False),
+                          ("thesis_arm_7dof", 1, False), ("thesis_arm_2dof", 2, True),
+                          ("thesis_arm_7dof", 1, True)])
+def test_rk4_stage_jacobians_equal_autodiff_of_the_step(robot, substeps, implicit_damping):
+    """The iLQR's hand-chained RK4 Jacobian is the derivative of the step it linearises
+    (also of the split step with implicit damping)."""
     from artmuscle.ocp.problem import RK4Discretisation
 
     arm = load_robot(robot)
     n = arm.n_joints
     rng = np.random.default_rng(1)
     x, u = random_state_and_command(arm, rng)
-    step = RK4Discretisation(arm, 0.01, substeps=substeps)
+    step = RK4Discretisation(arm, 0.01, substeps=substeps, implicit_damping=implicit_damping)
     fx, fu = eqx.filter_jit(step.jacobians)(x, u)
     # against forward-mode autodiff of the step in a random direction (one JVP compiles
     # much faster than the full jacfwd of a 7-DoF step)

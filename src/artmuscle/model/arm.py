@@ -240,9 +240,13 @@ class Arm(eqx.Module):
 
         Exact, the same values as ``jax.jacfwd`` to rounding, but built from the structure of
         the state: ``dq`` and ``dP`` enter linearly, the pressure dynamics depend on ``q`` only
-        through ``wn(V(q))``, so forward mode runs over ``(q, dq, P)`` (``4n`` tangents) for
-        the joint accelerations and over ``q`` (``n``) for ``wn`` instead of ``8n`` through
-        everything. Used by the iLQR linearisation (:class:`artmuscle.ocp.RK4Discretisation`).
+        through ``wn(V(q))``; each joint's torque and each muscle's ``wn`` depend on that
+        joint's own variables (diagonal Jacobians: 4 forward-mode directions in all); the
+        joint accelerations' Jacobian is ``M^-1 (dtau - dID/d(q, dq))`` with the Newton-Euler
+        recursion differentiated over ``2n`` directions
+        (:func:`artmuscle.model.chain.forward_dynamics_linearisation`) instead of ``8n``
+        through the mass matrix and its solve (7-DoF, 100 states: 72 -> 15 ms, same run).
+        Used by the iLQR linearisation (:class:`artmuscle.ocp.RK4Discretisation`).
         """
         del t
         if self.imperfections is not None:  # the general case: forward mode through it all

@@ -1,0 +1,76 @@
+"""The split step with implicit damping (``RK4Discretisation(..., implicit_damping=True)``).
+
+The 7-DoF arm's light links leave ``M(q)`` eigenvalues near 1e-4 kg m^2, so the joints'
+viscous friction has modes up to ``fv / M ~ 1.5e4 s^-1`` (near shoulder abduction 90 deg):
+plain RK4 at 10 ms diverges there. The split step integrates that friction implicitly.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from artmuscle.config import load_robot
+from artmuscle.model.chain import implicit_damping_flow
+from artmuscle.ocp import RK4Discretisation
+
+
+def test_damping_flow_is_second_order_and_l_stable():
+    m, d, dq = jnp.eye(1) * 2e-4, jnp.array([0.1]), jnp.array([1.0])
+    rate = 0.1 / 2e-4  # s^-1
+    errors = []
+    for h in (2e-4, 1e-4):
+        exact = np.exp(-rate * h)
+        errors.append(abs(float(implicit_damping_flow(m, d, dq, h)[0]) - exact))
+    assert 6.0 < errors[0] / errors[1] < 10.0  # local error O(h^3): second order
+    # stiff: one 10 ms step of a 500 s^-1 mode and of a 1.5e4 s^-1 mode decays, no ringing
+    for mass in (2e-4, 6.7e-6):
+        y = float(implicit_damping_flow(jnp.eye(1) * mass, d, dq, 0.01)[0])
+        assert abs(y) < 0.02, (mass, y)
+
+
+def _rollout(step, x0, us):
+    def body(x, u):
+        xn = step(x, u)
+        return xn, xn
+
+    return jnp.concatenate([x0[None], jax.lax.scan(body, x0, us)[1]])
+
+
+rollout = eqx.filter_jit(_rollout)
+
+# Measured (split step at 10 ms against RK4 at 0.25 ms, 3 s): throw guess 0.64 deg and
+# 0.065 rad/s at most (plain RK4 at 10 ms: 0.009 deg there; the split costs accuracy where
+# RK4 is stable); from near the lock 9.8 deg and 1.4 rad/s (plain RK4 at 10 ms: 1e200).
+Q_TOL_THROW_DEG, DQ_TOL_THROW = 0.8, 0.08
+Q_TOL_LOCK_DEG, DQ_TOL_LOCK = 12.0, 1.8
+
+
+@pytest.mark.slow
+def test_seven_dof_at_10_ms_tracks_a_fine_step_reference_over_the_throw():
+    """The throw's horizon (3 s, the task's pumping guess) and a start near the shoulder's
+    gimbal lock: the split step at 10 ms stays within the tolerances above of RK4 at
+    0.25 ms, where plain RK4 at 10 ms diverges (near the lock)."""
+    from artmuscle import tasks
+
+    arm = load_robot("thesis_arm_7dof")
+    task = tasks.throw(arm, "independent", horizon_s=3.0, dt_s=0.01)
+    us = jnp.asarray(task.us0)
+    lo, hi = arm.pressure_bounds_pa
+    near_lock = arm.make_state(np.deg2rad([20.0, 85.0, 10.0, 40.0, 0.0, 0.0, 0.0]),
+                               dq=[0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                               pressures_pa=0.5 * (lo + hi))
+    split = RK4Discretisation(arm, 0.01, implicit_damping=True)
+    plain = RK4Discretisation(arm, 0.01)
+    fine = RK4Discretisation(arm, 0.01 / 40)  # the same program as plain, 40 steps per knot
+    n = arm.n_joints
+    for x0, q_tol_deg, dq_tol in ((task.ocp.x0, Q_TOL_THROW_DEG, DQ_TOL_THROW),
+                                  (near_lock, Q_TOL_LOCK_DEG, DQ_TOL_LOCK)):
+        ref = np.asarray(rollout(fine, x0, jnp.repeat(us, 40, axis=0)))[::40]
+        xs = np.asarray(rollout(split, x0, us))
+        assert np.isfinite(xs).all()
+        assert np.rad2deg(np.abs(xs[:, :n] - ref[:, :n]).max()) < q_tol_deg
+        assert np.abs(xs[:, n:2 * n] - ref[:, n:2 * n]).max() < dq_tol
+    bad = np.asarray(rollout(plain, near_lock, us))
+    assert not np.isfinite(bad).all() or np.abs(bad[:, n:2 * n]).max() > 1e3
