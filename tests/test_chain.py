@@ -149,3 +149,26 @@ def test_planar_detection():
     kwargs = _random_planar_chain_kwargs(np.random.default_rng(0), 3)
     kwargs["joint_axes"][1] += 1e-6  # no longer parallel
     assert ch.Chain(**kwargs).plane is None
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_forward_dynamics_linearisation_equals_autodiff(planar):
+    """``M^-1 (dtau - dID/d(q, dq))`` is the Jacobian of the forward dynamics (3D chain with
+    a load, and its planar fast path), and the unrolled Cholesky gives the inverse mass."""
+    rng = np.random.default_rng(5)
+    if planar:
+        chain = ch.Chain(**_random_planar_chain_kwargs(rng, 3))
+    else:
+        chain = load_robot("thesis_arm_7dof").with_load(0.3).chain
+    n = chain.n
+    q, dq, tau = (jnp.asarray(rng.normal(size=n)) for _ in range(3))
+    lin = jax.jit(ch.forward_dynamics_linearisation)(chain, q, dq, tau)
+    np.testing.assert_allclose(lin.ddq, ch.forward_dynamics(chain, q, dq, tau), rtol=1e-10)
+    np.testing.assert_allclose(lin.m_inv @ ch.mass_matrix(chain, q), np.eye(n), atol=1e-9)
+    # tau = tau(q, dq, w) with an arbitrary linear map, inputs (q, dq, w)
+    a = jnp.asarray(rng.normal(size=(n, 3 * n)))
+    jac = lin.acceleration_jacobian(a)
+    z0 = jnp.concatenate([q, dq, jnp.zeros(n)])
+    ref = jax.jacfwd(lambda z: ch.forward_dynamics(chain, z[:n], z[n:2 * n],
+                                                   tau + a @ (z - z0)))(z0)
+    np.testing.assert_allclose(jac, ref, rtol=1e-8, atol=1e-8 * float(jnp.abs(ref).max()))
