@@ -279,9 +279,10 @@ def _swing_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, seed: Ar
     return jnp.clip(us + noise, lo, hi)
 
 
-def _seed(seed: int) -> np.ndarray:
-    """A seed as an array: a traced argument of the compiled guesses, not a static one."""
-    return np.asarray(seed, dtype=np.int32)
+def _seed(seed: int | Array) -> Array:
+    """A seed as an array: a traced argument of the compiled guesses, not a static one (a
+    seed already traced, as in a design gradient's program, passes through)."""
+    return jnp.asarray(seed, dtype=jnp.int32)
 
 
 def _effort(nu: int, weight_per_bar2: float, u_ref: Array | None = None) -> QuadraticControl:
