@@ -18,14 +18,21 @@ jax.config.update("jax_enable_x64", True)
 
 # The CLI's artmuscle.setup() must not point the tests at the user's cache directory ...
 os.environ["ARTMUSCLE_COMPILE_CACHE"] = "0"
-# ... but a cache private to this test process (each xdist worker its own, removed at exit)
-# lets a module reuse what an earlier module compiled after the caches are cleared below:
-# the same iLQR programs are built by the task, CLI, design and report tests.
-_CACHE_DIR = tempfile.mkdtemp(prefix="artmuscle-test-jax-")
-atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
+# ... but a cache private to this test run lets a module reuse what an earlier module (in
+# this or the other xdist worker) compiled: the same iLQR programs are built by the task, CLI,
+# design and report tests. The controlling process makes it and removes it at exit; the
+# workers inherit it through the environment. A size limit switches on JAX's file lock
+# around every read and write, so that one worker never reads a program half written by the
+# other (the `filelock` test dependency).
+_CACHE_DIR = os.environ.get("ARTMUSCLE_TEST_JAX_CACHE")
+if _CACHE_DIR is None:
+    _CACHE_DIR = tempfile.mkdtemp(prefix="artmuscle-test-jax-")
+    os.environ["ARTMUSCLE_TEST_JAX_CACHE"] = _CACHE_DIR
+    atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
 jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+jax.config.update("jax_compilation_cache_max_size", 64 * 2**30)
 
 
 #: Clear JAX's caches once the process holds this many memory mappings (Linux's limit is
