@@ -207,7 +207,10 @@ def test_quick_numbers_of_the_thesis_rows(quick_run):
     assert hand["reruns_case2_m_s"]["author_4bar_all"] == pytest.approx(3.98, abs=0.3)
     assert hand["reruns_case2_m_s"]["thesis_fv_over_3p5"] == pytest.approx(4.97, abs=0.4)
     elbow = data["max-elbow-speed"]
-    assert elbow["elbow_speed_rad_s"]["author_code_2dof"] > 0  # a flexion whip
+    # an extension whip since the second-order iLQR (before: a +11.5 rad/s flexion, a worse
+    # local optimum), twice the thesis's -15 rad/s and 1.5 rad past the joint limits
+    assert elbow["elbow_speed_rad_s"]["author_code_2dof"] == pytest.approx(-29.5, abs=3.0)
+    assert elbow["author_code_2dof"]["state_limit_violation_rad"] == pytest.approx(1.53, abs=0.2)
     assert elbow["author_eps0_0p1_elbow_speed_rad_s"] == pytest.approx(-25.3, abs=2.0)
     throw = data["throw"]["author_code_2dof"]
     assert throw["distance_m"] == pytest.approx(1.89, abs=0.15)

@@ -224,10 +224,17 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
     sym = solve(_with_rest_contractions(author, 0.1))
     dq_sym = float(sym.solution.xs[-1, 3])
     _, f2 = joint_mod.muscle_forces(np.array([0.0, -0.2]), 5e5, 5e5, author.joints)
-    why = (f"the author's model builds the antagonist at eps_max, so the elbow extensor pulls "
+    au = outs["author_code_2dof"]
+    rerun = (f"Re-solved with the thesis's rest contractions (0.1 for both muscles): "
+             f"{dq_sym:+.2f} rad/s")
+    why = (f"the size is not reproduced: the author's model's optimum swings "
+           f"{au.state_limit_violation_rad():.2f} rad past the joint limits (this task has no "
+           f"limit barrier; {int(au.solution.iterations)} iterations, converged: "
+           f"{bool(au.solution.converged)}). {rerun}, so the rest contractions do not explain "
+           f"the gap" if dq["author_code_2dof"] < 0 else
+           f"the author's model builds the antagonist at eps_max, so the elbow extensor pulls "
            f"{float(f2[1]):.0f} N at 5 bar with the elbow 0.2 rad extended: no muscle drives an "
-           f"extension whip past the hanging pose and the optimum flexes. Re-solved with the "
-           f"thesis's rest contractions (0.1 for both muscles): {dq_sym:+.2f} rad/s")
+           f"extension whip past the hanging pose and the optimum flexes. {rerun}")
     claims = [
         models_claim("elbow speed at T = 1 s, Case II", -15.0, dq, "rad/s", "Fig. 5.8",
                      why_not=why, extra=f"author_code_2dof with eps0 = 0.1 / 0.1: "
