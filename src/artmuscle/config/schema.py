@@ -221,6 +221,10 @@ class ValveConfig(_Strict):
     flow_constant_cm3_s: float = Field(default=380.0, gt=0.0, le=1.0e6)
     constant_wn_rad_s: float | None = Field(default=None, gt=0.0, le=1.0e4)
     max_wn_rad_s: float = Field(default=100.0, gt=0.0, le=1.0e4)
+    vent_scale: float | None = Field(
+        default=None, gt=0.0, le=100.0,
+        description="factor on wn while a muscle vents (P > Pdes), against 1 while it fills "
+                    "(identified; absent: the thesis's one wn both ways)")
     delay_s: float = Field(default=0.0, ge=0.0, le=MAX_DELAY_S,
                            description="pure delay of the commands of this valve set, s "
                                        "(identified; 0: none)")
@@ -244,6 +248,13 @@ class HysteresisConfig(_Strict):
     beta: float = Field(default=0.5, ge=0.0, le=1.0, description="Bouc-Wen beta (gamma = "
                                                                  "1 - beta)")
     exponent: float = Field(default=1.0, ge=1.0, le=10.0, description="Bouc-Wen exponent nb")
+    stribeck_ratio: float | None = Field(
+        default=None, ge=0.0, le=100.0,
+        description="s_st: extra friction at rest, a fraction of the sliding friction "
+                    "(stiction; absent: none)")
+    stribeck_rate_1_s: float = Field(
+        default=0.05, gt=0.0, le=100.0,
+        description="r_st: contraction rate over which the extra friction at rest fades, 1/s")
 
 
 class EndEffectorConfig(_Strict):
@@ -442,7 +453,8 @@ def to_arm(cfg: RobotConfig) -> Arm:
         chain=chain, joints=joints,
         valve=ValveParams(flow_constant_cm3_s=cfg.valve.flow_constant_cm3_s,
                           constant_wn_rad_s=cfg.valve.constant_wn_rad_s,
-                          max_wn_rad_s=cfg.valve.max_wn_rad_s),
+                          max_wn_rad_s=cfg.valve.max_wn_rad_s,
+                          vent_scale=cfg.valve.vent_scale),
         joint_limits_rad=jnp.deg2rad(jnp.array([j.limits_deg for j in js])),
         pressure_min_pa=min(lo_bar) * PA_PER_BAR,
         pressure_max_pa=max(hi_bar) * PA_PER_BAR,
@@ -459,7 +471,11 @@ def braid_friction(h: HysteresisConfig, n_muscles: int) -> BraidFriction:
     return BraidFriction(dry_force_n=jnp.full(n_muscles, h.dry_force_n),
                          force_per_pa=jnp.full(n_muscles, h.force_per_bar_n / PA_PER_BAR),
                          yield_contraction=jnp.full(n_muscles, h.yield_contraction),
-                         beta=float(h.beta), exponent=float(h.exponent))
+                         beta=float(h.beta), exponent=float(h.exponent),
+                         stribeck_ratio=None if h.stribeck_ratio is None
+                         else jnp.full(n_muscles, h.stribeck_ratio),
+                         stribeck_rate_1_s=None if h.stribeck_ratio is None
+                         else jnp.full(n_muscles, h.stribeck_rate_1_s))
 
 
 def _with_experiment_maps(arm: Arm, cfg: RobotConfig) -> Arm:

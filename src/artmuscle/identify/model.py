@@ -16,6 +16,7 @@ the interval, exact when ``d`` is a multiple of the sampling period, and differe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,7 +28,13 @@ import numpy as np
 from jaxtyping import Array
 
 from artmuscle.errors import InputError
-from artmuscle.identify.params import DEFAULT_YIELD_CONTRACTION, HYSTERESIS_KINDS, ParamSpec
+from artmuscle.identify.params import (
+    DEFAULT_YIELD_CONTRACTION,
+    HYSTERESIS_KINDS,
+    STRIBECK_KINDS,
+    STRIBECK_START,
+    ParamSpec,
+)
 from artmuscle.io.logs import MotionLog
 from artmuscle.model.arm import Arm, rk4
 from artmuscle.model.imperfections import BraidFriction
@@ -84,7 +91,8 @@ def has_hysteresis(arm: Arm, specs: Sequence[ParamSpec]) -> bool:
     """Whether the identified model has the braid element: the base robot has one, or a
     ``hysteresis.*`` parameter is free."""
     braid = None if arm.imperfections is None else arm.imperfections.braid
-    return braid is not None or any(s.kind in HYSTERESIS_KINDS for s in specs)
+    return braid is not None or any(s.kind in HYSTERESIS_KINDS + STRIBECK_KINDS
+                                    for s in specs)
 
 
 def base_braid(arm: Arm) -> BraidFriction:
@@ -128,7 +136,13 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     offsets = (jnp.zeros(base.n_joints) if imp is None
                else jnp.broadcast_to(imp.angle_offset_rad, (base.n_joints,)))
     valve_value = None
+    vent = base.valve.vent_scale
     braid = base_braid(base) if structure.hysteresis else None
+    if braid is not None and braid.stribeck_ratio is None and any(
+            s.kind in STRIBECK_KINDS for s in structure.specs):
+        m = base.n_muscles  # the Stribeck option switched on by the fit: both of its values
+        braid = dataclasses.replace(braid, **{
+            k.removeprefix("hysteresis."): jnp.full(m, v) for k, v in STRIBECK_START.items()})
     for i, s in enumerate(structure.specs):
         v = values[i]
         j = s.joint
@@ -153,29 +167,34 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
             offsets = offsets.at[j].set(v)
         elif s.kind in ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s"):
             valve_value = v
+        elif s.kind == "valve.vent_scale":
+            vent = v
         elif s.kind == "delay_s":
             delay = v
-        elif s.kind in HYSTERESIS_KINDS:
+        elif s.kind in HYSTERESIS_KINDS + STRIBECK_KINDS:
             field = s.kind.removeprefix("hysteresis.")
             braid = eqx.tree_at(lambda b, f=field: getattr(b, f), braid,
                                 jnp.full(base.n_muscles, v))
-    if valve_value is not None:
-        arm = eqx.tree_at(lambda a: a.valve, arm,
-                          _fitted_valve(base.valve, structure.valve_law, valve_value))
+    if valve_value is not None or vent is not base.valve.vent_scale:
+        arm = eqx.tree_at(lambda a: a.valve, arm, _fitted_valve(
+            base.valve, structure.valve_law, valve_value, vent))
     held = tuple(j for j in range(base.n_joints) if j not in structure.moving)
     return arm.with_imperfections(command_delay_s=delay, angle_offset_rad=offsets,
                                   held_joints=held, braid=braid)
 
 
-def _fitted_valve(base: ValveParams, valve_law: str, value: Array) -> ValveParams:
+def _fitted_valve(base: ValveParams, valve_law: str, value: Array | None,
+                  vent_scale: Array | None) -> ValveParams:
     """The base valve with the fitted constant: ``fv`` (m^3/s) as ``flow_scale`` on the base's
-    ``flow_constant_cm3_s`` (volume law), or the constant ``wn`` (rad/s); cap kept."""
-    if valve_law == "constant":
-        return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=value,
-                           max_wn_rad_s=base.max_wn_rad_s, flow_scale=base.flow_scale)
-    return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=None,
-                       max_wn_rad_s=base.max_wn_rad_s,
-                       flow_scale=value / (base.flow_constant_cm3_s * 1.0e-6))
+    ``flow_constant_cm3_s`` (volume law), or the constant ``wn`` (rad/s); ``value`` None: the
+    base's; the fill/vent factor ``vent_scale`` (None: symmetric); cap kept."""
+    constant, scale = base.constant_wn_rad_s, base.flow_scale
+    if value is not None and valve_law == "constant":
+        constant = value
+    elif value is not None:
+        constant, scale = None, value / (base.flow_constant_cm3_s * 1.0e-6)
+    return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=constant,
+                       max_wn_rad_s=base.max_wn_rad_s, flow_scale=scale, vent_scale=vent_scale)
 
 
 def held_dynamics(model: Arm, structure: Structure, held_q_rad: Array, x: Array,

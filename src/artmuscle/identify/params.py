@@ -19,10 +19,13 @@ kind                           meaning (model term)                             
 ``angle_offset_rad``           sensor offset: ``q_measured = q_model + offset``       rad
 ``valve.flow_constant_m3_s``   ``fv`` of ``wn = 2 pi fv / V`` (3.3)                   m^3/s
 ``valve.constant_wn_rad_s``    a volume-independent ``wn`` (3.2)                      rad/s
+``valve.vent_scale``           factor on ``wn`` while a muscle vents (fill/vent)      1
 ``delay_s``                    pure command delay (fractional, interpolated)          s
 ``hysteresis.dry_force_n``     Bouc-Wen braid friction ``F_dry`` of every muscle      N
 ``hysteresis.force_per_pa``    its pressure part ``c_p`` (``F_dry + c_p P``)          N/Pa
 ``hysteresis.yield_contraction``  its pre-sliding contraction ``eps_y``               1
+``hysteresis.stribeck_ratio``  its extra friction at rest ``s_st`` (stiction)         1
+``hysteresis.stribeck_rate_1_s``  the contraction rate ``r_st`` it fades over         1/s
 =============================  =====================================================  =========
 
 A ``hysteresis.*`` parameter switches the braid element on (its states ``z`` start at the
@@ -49,8 +52,10 @@ JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale", "com_s
                "angle_offset_rad")
 HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
                     "hysteresis.yield_contraction")
-GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", "delay_s",
-                *HYSTERESIS_KINDS)
+#: Options of the braid element: free only when named (not in its default free set).
+STRIBECK_KINDS = ("hysteresis.stribeck_ratio", "hysteresis.stribeck_rate_1_s")
+GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", "valve.vent_scale",
+                "delay_s", *HYSTERESIS_KINDS, *STRIBECK_KINDS)
 #: The default free set of a joint (the valve and delay are added once).
 DEFAULT_JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale",
                        "eps0_agonist", "eps0_antagonist", "k", "angle_offset_rad")
@@ -60,6 +65,9 @@ _TYPICAL = {"damping_nms_rad": 0.5, "coulomb_friction_nm": 0.2, "angle_offset_ra
             "hysteresis.dry_force_n": 5.0, "hysteresis.force_per_pa": 3.0e-5}
 #: Where a parameter that the base robot has at zero starts (off its lower bound).
 _OFF_ZERO = {"delay_s": 0.01, "hysteresis.dry_force_n": 2.0, "hysteresis.force_per_pa": 1.0e-5}
+#: Where the Stribeck option starts when the base robot has none (1: twice the sliding
+#: friction at rest; 0.05/s: about 0.6 rad/s at the elbow).
+STRIBECK_START = {"hysteresis.stribeck_ratio": 1.0, "hysteresis.stribeck_rate_1_s": 0.05}
 #: The braid element a fit switches on when the base robot has none.
 DEFAULT_YIELD_CONTRACTION = 0.005
 
@@ -102,6 +110,12 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
             np.asarray(imp.angle_offset_rad), (arm.n_joints,))[j])
     if kind == "delay_s":
         return 0.0 if imp is None else float(imp.command_delay_s)
+    if kind in STRIBECK_KINDS:
+        braid = None if imp is None else imp.braid
+        field = kind.removeprefix("hysteresis.")
+        if braid is None or getattr(braid, field) is None:
+            return STRIBECK_START[kind]
+        return float(np.mean(np.asarray(getattr(braid, field))))
     if kind in HYSTERESIS_KINDS:
         braid = None if imp is None else imp.braid
         if braid is None:
@@ -110,6 +124,8 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return float(np.mean(np.asarray(getattr(braid, field))))
     if kind == "valve.flow_constant_m3_s":
         return arm.valve.flow_constant_cm3_s * 1.0e-6
+    if kind == "valve.vent_scale":
+        return 1.0 if arm.valve.vent_scale is None else float(arm.valve.vent_scale)
     if kind == "valve.constant_wn_rad_s":
         if arm.valve.constant_wn_rad_s is not None:
             return float(arm.valve.constant_wn_rad_s)
@@ -136,6 +152,8 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.05 * start, 20.0 * start
     if kind == "valve.constant_wn_rad_s":
         return 0.5, 2000.0
+    if kind == "valve.vent_scale":
+        return 0.1, 10.0
     if kind == "delay_s":
         return 0.0, 0.25
     if kind == "hysteresis.dry_force_n":
@@ -144,6 +162,10 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.0, 2.0e-3
     if kind == "hysteresis.yield_contraction":
         return 2.0e-4, 0.05
+    if kind == "hysteresis.stribeck_ratio":
+        return 0.0, 20.0
+    if kind == "hysteresis.stribeck_rate_1_s":
+        return 1.0e-3, 1.0
     raise AssertionError(kind)
 
 
@@ -249,7 +271,7 @@ def free_parameters(arm: Arm, moving: tuple[int, ...], free: list[str] | None = 
         if "k" in jk and jk & {"k_agonist", "k_antagonist"}:
             raise InputError(f"--free: joint {names[j]!r}: give k or k_agonist/k_antagonist, "
                              f"not both")
-    if hysteresis is False and kinds & set(HYSTERESIS_KINDS):
+    if hysteresis is False and kinds & set(HYSTERESIS_KINDS + STRIBECK_KINDS):
         raise InputError("--free names hysteresis.* parameters but --no-hysteresis switches "
                          "the braid element off; drop one of them")
     if not specs:

@@ -112,6 +112,9 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
         if spec.kind == "valve.constant_wn_rad_s":
             data["valve"]["constant_wn_rad_s"] = v
             continue
+        if spec.kind == "valve.vent_scale":
+            data["valve"]["vent_scale"] = v
+            continue
         joint = data["joints"][spec.joint]
         if spec.kind in ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
                          "eps0_antagonist"):
@@ -155,6 +158,9 @@ def hysteresis_section(model: Any, old: dict | None) -> dict:
                force_per_bar_n=float(np.mean(np.asarray(braid.force_per_pa))) * PA_PER_BAR,
                yield_contraction=float(np.mean(np.asarray(braid.yield_contraction))),
                beta=float(braid.beta), exponent=float(braid.exponent))
+    if braid.stribeck_ratio is not None:
+        out.update(stribeck_ratio=float(np.mean(np.asarray(braid.stribeck_ratio))),
+                   stribeck_rate_1_s=float(np.mean(np.asarray(braid.stribeck_rate_1_s))))
     return out
 
 

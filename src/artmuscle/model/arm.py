@@ -35,7 +35,12 @@ from artmuscle.model import joint as joint_mod
 from artmuscle.model.chain import Chain
 from artmuscle.model.imperfections import BraidFriction, Imperfections
 from artmuscle.model.joint import JointParams
-from artmuscle.model.valve import ValveParams, natural_frequency, pressure_acceleration
+from artmuscle.model.valve import (
+    ValveParams,
+    directional_frequency,
+    natural_frequency,
+    pressure_acceleration,
+)
 
 
 class Arm(eqx.Module):
@@ -159,25 +164,28 @@ class Arm(eqx.Module):
         """Valve natural frequencies ``(2n,)`` at ``q``, rad/s (eq. 3.3)."""
         return natural_frequency(self.muscle_volumes(q), self.valve)
 
-    def muscle_forces(self, q: Array, pressures_pa: Array, braid_z: Array | None = None
-                      ) -> Array:
+    def muscle_forces(self, q: Array, pressures_pa: Array, braid_z: Array | None = None,
+                      dq: Array | None = None) -> Array:
         """Pull of every muscle ``(2n,)``, N: Tondu's law (3.1), less the braid friction
-        when the arm has one and its states ``braid_z`` ``(2n,)`` are given."""
+        when the arm has one and its states ``braid_z`` ``(2n,)`` are given (its Stribeck
+        part, if any, needs the joint rates ``dq`` ``(n,)``)."""
         pairs = pressures_pa.reshape(*pressures_pa.shape[:-1], -1, 2)
         f1, f2 = joint_mod.muscle_forces(q, pairs[..., 0], pairs[..., 1], self.joints)
         f = _interleave(f1, f2)
         if braid_z is None or self._braid is None:
             return f
-        return self._braid.forces(f, pressures_pa, braid_z)
+        rates = None if dq is None else self.contraction_rates(q, dq)
+        return self._braid.forces(f, pressures_pa, braid_z, rates)
 
-    def muscle_torques(self, q: Array, pressures_pa: Array, braid_z: Array | None = None
-                       ) -> Array:
+    def muscle_torques(self, q: Array, pressures_pa: Array, braid_z: Array | None = None,
+                       dq: Array | None = None) -> Array:
         """Muscle torques ``(n,)`` (eq. 3.19), N m, for pressures ``(2n,)``; with the braid
-        friction of states ``braid_z`` ``(2n,)`` when given."""
+        friction of states ``braid_z`` ``(2n,)`` when given (rates ``dq`` for its Stribeck
+        part)."""
         if braid_z is None or self._braid is None:
             pairs = pressures_pa.reshape(*pressures_pa.shape[:-1], -1, 2)
             return joint_mod.muscle_torque(q, pairs[..., 0], pairs[..., 1], self.joints)
-        f = self.muscle_forces(q, pressures_pa, braid_z)
+        f = self.muscle_forces(q, pressures_pa, braid_z, dq)
         f = f.reshape(*f.shape[:-1], -1, 2)
         return joint_mod.moment_arm(q, self.joints) * (f[..., 0] - f[..., 1])
 
@@ -214,7 +222,9 @@ class Arm(eqx.Module):
         z = self.braid_state(x)
         dq = self._held_still(dq)
         ddq = self.joint_accelerations(q, dq, p, z)
-        ddp = pressure_acceleration(p, dp, pressure_des_pa, self.natural_frequencies(q))
+        wn = directional_frequency(self.natural_frequencies(q), p, pressure_des_pa,
+                                   self.valve)
+        ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
         if z is None:
             return jnp.concatenate([dq, ddq, dp, ddp])
         dz = self._braid.rate(z, self.contraction_rates(q, dq))
@@ -226,7 +236,7 @@ class Arm(eqx.Module):
         ``braid_z``, if given) less joint friction, through the chain's forward dynamics
         (held joints: zero rate and acceleration, the others on the reduced mass matrix)."""
         dq = self._held_still(dq)
-        tau = (self.muscle_torques(q, pressures_pa, braid_z)
+        tau = (self.muscle_torques(q, pressures_pa, braid_z, dq)
                - joint_mod.friction_torque(dq, self.joints))
         return chain_mod.forward_dynamics(self.chain, q, dq, tau, moving=self.moving_joints)
 
@@ -252,7 +262,8 @@ class Arm(eqx.Module):
         Used by the iLQR linearisation (:class:`artmuscle.ocp.RK4Discretisation`).
         """
         del t
-        if self.imperfections is not None:  # the general case: forward mode through it all
+        if self.imperfections is not None or self.valve.vent_scale is not None:
+            # the general case (imperfections, a fill/vent valve): forward mode
             (fx, fu), f = jacobians_and_value(lambda xx, uu: self.dynamics(0.0, xx, uu), x,
                                               pressure_des_pa)
             return f, fx, fu

@@ -18,6 +18,13 @@ parameter errors need no element here: they are the arm's own fields
   pull, and to -1 while it is stretched, raising it. ``eps_y`` is the contraction over which
   the friction builds up (pre-sliding), ``F_dry`` the pressure-independent part and ``c_p``
   (N/Pa) the part growing with the pressure (braid threads pressed together).
+  Optionally (``stribeck_ratio``, off by default) the friction is larger at rest than while
+  sliding, a Stribeck curve on the muscle's contraction rate:
+
+      (F_dry + c_p P) (1 + s_st exp(-(deps/dt / r_st)^2)) z_i
+
+  so a muscle at rest holds ``1 + s_st`` times the sliding friction (stiction: the joint
+  stops short of its equilibrium and sticks at reversals) and a fast one only the sliding part.
 - **Held joints**: joints clamped still (rate and acceleration zero); the others see the
   reduced mass matrix (:func:`artmuscle.model.chain.forward_dynamics`).
 - **Command delay** and **angle-sensor offset**: the input and output maps of a recorded
@@ -55,6 +62,10 @@ class BraidFriction(eqx.Module):
         force_per_pa: ``c_p``, N/Pa.
         yield_contraction: ``eps_y`` (dimensionless).
         beta, exponent: Bouc-Wen shape ``beta`` (``gamma = 1 - beta``) and ``nb`` (static).
+        stribeck_ratio: ``s_st``, the extra friction at rest as a fraction of the sliding
+            friction; ``None`` (default): none.
+        stribeck_rate_1_s: ``r_st``, the contraction rate over which it fades, 1/s (with
+            ``stribeck_ratio``).
     """
 
     dry_force_n: Array
@@ -62,10 +73,21 @@ class BraidFriction(eqx.Module):
     yield_contraction: Array
     beta: float = eqx.field(static=True, default=0.5)
     exponent: float = eqx.field(static=True, default=1.0)
+    stribeck_ratio: Array | None = None
+    stribeck_rate_1_s: Array | None = None
 
-    def forces(self, tondu_force_n: Array, pressures_pa: Array, z: Array) -> Array:
-        """``max(F_tondu - (F_dry + c_p P) z, 0)`` ``(2n,)``, N (``P`` floored at 0)."""
+    def forces(self, tondu_force_n: Array, pressures_pa: Array, z: Array,
+               eps_rate: Array | None = None) -> Array:
+        """``max(F_tondu - (F_dry + c_p P) g z, 0)`` ``(2n,)``, N (``P`` floored at 0).
+
+        ``g = 1 + s_st exp(-(deps/dt / r_st)^2)`` with the contraction rates ``eps_rate``
+        ``(2n,)``, 1/s, when :attr:`stribeck_ratio` is set (module docstring); ``g = 1``
+        otherwise (or without rates).
+        """
         friction = (self.dry_force_n + self.force_per_pa * jnp.maximum(pressures_pa, 0.0)) * z
+        if self.stribeck_ratio is not None and eps_rate is not None:
+            friction = friction * (1.0 + self.stribeck_ratio * jnp.exp(
+                -(eps_rate / self.stribeck_rate_1_s) ** 2))
         return jnp.maximum(tondu_force_n - friction, 0.0)
 
     def rate(self, z: Array, eps_rate: Array) -> Array:

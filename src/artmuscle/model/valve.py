@@ -9,6 +9,7 @@ in mA of the I/O module live in :mod:`artmuscle.io.codec`.
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
@@ -33,12 +34,22 @@ class ValveParams(eqx.Module):
             the effective flow constant is ``fv * flow_scale``. An array leaf, so a controller
             can change it every tick without recompiling (online valve adaptation,
             :mod:`artmuscle.control.flow_adaptation`); the constant-``wn`` option ignores it.
+        vent_scale: if given, ``()`` factor on ``wn`` while a muscle vents (``P > Pdes``),
+            against 1 while it fills: the converter's fill/vent asymmetry (exhaust and supply
+            ports differ). ``None`` (default, the thesis's eq. 3.2): one ``wn`` both ways. An
+            array leaf when given (the identification fits it); :func:`directional_frequency`.
     """
 
     flow_constant_cm3_s: float = eqx.field(static=True, default=380.0)
     constant_wn_rad_s: Array | None = eqx.field(default=None, converter=_optional_array)
     max_wn_rad_s: float = eqx.field(static=True, default=100.0)
     flow_scale: Array = eqx.field(converter=jnp.asarray, default=1.0)
+    vent_scale: Array | None = eqx.field(default=None, converter=_optional_array)
+
+
+#: Pressure difference ``P - Pdes`` over which the fill/vent factor blends, Pa (0.02 bar):
+#: smooth, so the dynamics stay differentiable at ``P = Pdes``.
+VENT_BLEND_PA = 2.0e3
 
 
 def natural_frequency(volume_m3: ArrayLike, v: ValveParams) -> Array:
@@ -59,6 +70,21 @@ def natural_frequency(volume_m3: ArrayLike, v: ValveParams) -> Array:
     fv = v.flow_constant_cm3_s * v.flow_scale
     two_pi_fv = 2.0 * jnp.pi * fv
     return two_pi_fv / jnp.maximum(volume_cm3, two_pi_fv / v.max_wn_rad_s)
+
+
+def directional_frequency(wn_rad_s: ArrayLike, pressure_pa: ArrayLike,
+                          pressure_des_pa: ArrayLike, v: ValveParams) -> Array:
+    """The natural frequency of each muscle for its direction, rad/s.
+
+    ``wn (1 + (s_vent - 1) w)`` with ``w = sigmoid((P - Pdes) / VENT_BLEND_PA)``: ``wn`` while
+    the muscle fills (``P < Pdes``), ``s_vent wn`` while it vents; ``wn`` itself (same array)
+    when ``v.vent_scale`` is ``None``, the thesis's symmetric eq. 3.2.
+    """
+    wn = jnp.asarray(wn_rad_s)
+    if v.vent_scale is None:
+        return wn
+    w = jax.nn.sigmoid((jnp.asarray(pressure_pa) - pressure_des_pa) / VENT_BLEND_PA)
+    return wn * (1.0 + (v.vent_scale - 1.0) * w)
 
 
 def pressure_acceleration(pressure_pa: ArrayLike, pressure_rate_pa_s: ArrayLike,

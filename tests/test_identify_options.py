@@ -1,0 +1,87 @@
+"""The model options the lab elbow's identification tried (issue 15): a fill/vent asymmetric
+valve (``[valve] vent_scale``) and stiction of the braid element (``[hysteresis]
+stribeck_ratio``). Off by default (the thesis robots are unchanged), each a parameter of the
+one model, fitted by ``identify`` and written to the robot description."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from artmuscle.config import load_robot, robot_config
+from artmuscle.config.schema import parse_robot, to_arm
+from artmuscle.identify import free_parameters
+from artmuscle.identify.model import Structure, apply_parameters
+from artmuscle.model.valve import ValveParams, directional_frequency
+from artmuscle.units import PA_PER_BAR
+
+
+def _robot(valve: dict | None = None, hyst: dict | None = None):
+    data = robot_config("thesis_arm_2dof").model_dump(mode="python", exclude_none=True)
+    data["valve"].update(valve or {})
+    if hyst is not None:
+        data["hysteresis"] = hyst
+    return to_arm(parse_robot(data, "<test>"))
+
+
+def _state(arm, p_bar: float) -> jnp.ndarray:
+    return arm.make_state(jnp.array([0.0, 0.5]), pressures_pa=jnp.full(4, p_bar * PA_PER_BAR))
+
+
+def test_no_vent_scale_is_the_thesis_valve():
+    """Without ``vent_scale`` the frequency is returned as it is (the same array)."""
+    wn = jnp.array([10.0, 20.0])
+    assert directional_frequency(wn, jnp.zeros(2), jnp.ones(2), ValveParams()) is wn
+    assert load_robot("thesis_arm_2dof").valve.vent_scale is None
+
+
+def test_a_vent_scale_speeds_venting_only():
+    """``vent_scale = 2``: a venting muscle (P > Pdes) doubles its wn, a filling one keeps it;
+    the pressure acceleration of the arm follows (same state, same commands)."""
+    v = ValveParams(vent_scale=2.0)
+    wn = jnp.array([10.0, 10.0])
+    out = directional_frequency(wn, jnp.array([3.0e5, 1.0e5]), jnp.array([1.0e5, 3.0e5]), v)
+    np.testing.assert_allclose(np.asarray(out), [20.0, 10.0], rtol=1e-6)
+    sym, asym = load_robot("thesis_arm_2dof"), _robot({"vent_scale": 2.0})
+    x = _state(sym, 2.0)
+    u = jnp.array([1.0, 3.0, 1.0, 3.0]) * PA_PER_BAR  # muscles 1, 3 vent; 2, 4 fill
+    ddp_sym = np.asarray(sym.dynamics(0.0, x, u))[8:12]
+    ddp_asym = np.asarray(asym.dynamics(0.0, x, u))[8:12]
+    np.testing.assert_allclose(ddp_asym[[1, 3]], ddp_sym[[1, 3]], rtol=1e-6)
+    np.testing.assert_allclose(ddp_asym[[0, 2]], 4.0 * ddp_sym[[0, 2]], rtol=1e-6)
+
+
+def test_stiction_raises_the_braid_friction_at_rest_only():
+    """``stribeck_ratio = 1``: at rest the braid friction is twice the sliding one; at 20
+    times ``stribeck_rate_1_s`` it is the sliding friction; without the option, unchanged."""
+    hyst = {"dry_force_n": 10.0, "yield_contraction": 0.004}
+    plain = _robot(hyst=hyst)
+    stick = _robot(hyst={**hyst, "stribeck_ratio": 1.0, "stribeck_rate_1_s": 0.05})
+    q, p, z = jnp.array([0.0, 0.5]), jnp.full(4, 2.0 * PA_PER_BAR), jnp.ones(4)
+    f0 = np.asarray(plain.muscle_forces(q, p))
+    for dq, factor in ((jnp.zeros(2), 2.0), (jnp.array([1.0, 1.0]) * 1e3, 1.0)):
+        drop_plain = f0 - np.asarray(plain.muscle_forces(q, p, z, dq))
+        drop_stick = f0 - np.asarray(stick.muscle_forces(q, p, z, dq))
+        np.testing.assert_allclose(drop_plain, 10.0, rtol=1e-6)
+        np.testing.assert_allclose(drop_stick, 10.0 * factor, rtol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["valve.vent_scale", "hysteresis.stribeck_ratio",
+                                  "hysteresis.stribeck_rate_1_s"])
+def test_the_options_are_free_parameters_of_the_one_model(name):
+    """Each option is fitted like any parameter: it starts at its neutral value (or the
+    Stribeck default) and ``apply_parameters`` puts its value into the arm."""
+    arm = load_robot("thesis_arm_2dof")
+    specs = free_parameters(arm, (1,), [name])
+    st = Structure(moving=(1,), specs=specs, valve_law="volume", substeps=1,
+                   hysteresis=name.startswith("hysteresis"))
+    model = apply_parameters(arm, st, jnp.array([0.7]))
+    if name == "valve.vent_scale":
+        assert specs[0].start == 1.0
+        assert float(model.valve.vent_scale) == pytest.approx(0.7)
+    else:
+        field = name.removeprefix("hysteresis.")
+        np.testing.assert_allclose(np.asarray(getattr(model.imperfections.braid, field)), 0.7)
+        other = ({"stribeck_ratio", "stribeck_rate_1_s"} - {field}).pop()
+        assert getattr(model.imperfections.braid, other) is not None
