@@ -5,10 +5,15 @@ one model, fitted by ``identify`` and written to the robot description."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from artmuscle.cli import app
 from artmuscle.config import load_robot, robot_config
 from artmuscle.config.schema import parse_robot, to_arm
 from artmuscle.identify import free_parameters
@@ -85,3 +90,48 @@ def test_the_options_are_free_parameters_of_the_one_model(name):
         np.testing.assert_allclose(np.asarray(getattr(model.imperfections.braid, field)), 0.7)
         other = ({"stribeck_ratio", "stribeck_rate_1_s"} - {field}).pop()
         assert getattr(model.imperfections.braid, other) is not None
+
+
+# ----------------------------------------------------------------------------- round trip
+LAB_PRES4 = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_pres4step.csv.gz"
+LAB_COLUMNS = {"q2_rad": "/joint_states/position[3]", "pdes3_bar": "/joint_states/effort[6]",
+               "pdes4_bar": "/joint_states/effort[7]"}
+LAB_ARGS = [a for sig, col in LAB_COLUMNS.items()
+            for a in ("--map", f"{sig}={col}_y", "--time-col-of", f"{sig}={col}_x")]
+ELBOW = ["--joint", "elbow", "--hold", "shoulder=0"]
+
+
+def _json(result) -> dict:
+    text = getattr(result, "stdout", None) or result.output
+    return json.loads(text[text.index("{"):text.rindex("}") + 1])
+
+
+@pytest.mark.slow(minutes=2)
+def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
+    """``identify`` fits the options on an up step of the real elbow and writes them
+    (``[valve] vent_scale``, ``flow_scale``, ``[hysteresis] stribeck_*``, the braid angle,
+    per-muscle ``k``); ``predict`` with the written robot gives the fit's fit percent."""
+    win = f"{LAB_PRES4}@27.6:32.1"
+    free = ("damping_nms_rad,eps0_antagonist,angle_offset_rad=-1.5:1.5,k_agonist=0.5:2,"
+            "braid_angle_rad,antagonist_flow_scale,valve.vent_scale,"
+            "hysteresis.stribeck_ratio,hysteresis.stribeck_rate_1_s")
+    runner = CliRunner()
+    out = tmp_path / "fit"
+    r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--free", free,
+                             "--robot", "thesis_arm_2dof_lab", "--starts", "1",
+                             "--max-steps", "6", "--out", str(out), "--json"])
+    assert r1.exit_code == 0, r1.output
+    r2 = runner.invoke(app, ["predict", win, *ELBOW, *LAB_ARGS,
+                             "--robot", str(out / "robot.toml"), "--json"])
+    assert r2.exit_code == 0, r2.output
+    fit, pred = _json(r1), _json(r2)
+    arm = load_robot(out / "robot.toml")
+    ident = fit["identifiability"]
+    assert float(arm.valve.vent_scale) == pytest.approx(ident["valve.vent_scale"]["value"])
+    assert float(arm.valve.flow_scale[3] / arm.valve.flow_scale[2]) == pytest.approx(
+        ident["elbow.antagonist_flow_scale"]["value"])
+    assert float(arm.imperfections.braid.stribeck_ratio[0]) == pytest.approx(
+        ident["hysteresis.stribeck_ratio"]["value"])
+    assert float(arm.joints.agonist.braid_angle_rad[1]) == pytest.approx(
+        ident["elbow.braid_angle_rad"]["value"])
+    assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)

@@ -221,6 +221,10 @@ class ValveConfig(_Strict):
     flow_constant_cm3_s: float = Field(default=380.0, gt=0.0, le=1.0e6)
     constant_wn_rad_s: float | None = Field(default=None, gt=0.0, le=1.0e4)
     max_wn_rad_s: float = Field(default=100.0, gt=0.0, le=1.0e4)
+    flow_scale: list[float] | None = Field(
+        default=None, min_length=2, max_length=64,
+        description="factor on fv per muscle (2n, agonist first per joint; identified; "
+                    "absent: 1 for every muscle)")
     vent_scale: float | None = Field(
         default=None, gt=0.0, le=100.0,
         description="factor on wn while a muscle vents (P > Pdes), against 1 while it fills "
@@ -454,7 +458,8 @@ def to_arm(cfg: RobotConfig) -> Arm:
         valve=ValveParams(flow_constant_cm3_s=cfg.valve.flow_constant_cm3_s,
                           constant_wn_rad_s=cfg.valve.constant_wn_rad_s,
                           max_wn_rad_s=cfg.valve.max_wn_rad_s,
-                          vent_scale=cfg.valve.vent_scale),
+                          vent_scale=cfg.valve.vent_scale,
+                          flow_scale=_valve_flow_scale(cfg)),
         joint_limits_rad=jnp.deg2rad(jnp.array([j.limits_deg for j in js])),
         pressure_min_pa=min(lo_bar) * PA_PER_BAR,
         pressure_max_pa=max(hi_bar) * PA_PER_BAR,
@@ -463,6 +468,19 @@ def to_arm(cfg: RobotConfig) -> Arm:
         muscle_pressure_max_pa=tuple(v * PA_PER_BAR for v in hi_bar) if per_muscle else None,
         joint_names=tuple(j.name for j in js), name=cfg.name)
     return _with_experiment_maps(arm, cfg)
+
+
+def _valve_flow_scale(cfg: RobotConfig) -> Any:
+    """``[valve] flow_scale`` as a ``(2n,)`` array (1.0 without it); ConfigError on a wrong
+    length or a factor that is not positive and finite."""
+    fs = cfg.valve.flow_scale
+    if fs is None:
+        return 1.0
+    m = 2 * len(cfg.joints)
+    if len(fs) != m or not all(math.isfinite(v) and 0.0 < v <= 100.0 for v in fs):
+        raise ConfigError(f"valve.flow_scale: give {m} factors in (0, 100], one per muscle "
+                          f"(agonist first per joint), got {fs}")
+    return jnp.asarray(fs, dtype=float)
 
 
 def braid_friction(h: HysteresisConfig, n_muscles: int) -> BraidFriction:

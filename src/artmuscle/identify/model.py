@@ -157,6 +157,10 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
             if s.kind != "k_agonist":
                 arm = eqx.tree_at(lambda a: a.joints.antagonist.k, arm,
                                   arm.joints.antagonist.k.at[j].set(v))
+        elif s.kind == "braid_angle_rad":
+            for side in ("agonist", "antagonist"):
+                arm = eqx.tree_at(lambda a, m=side: getattr(a.joints, m).braid_angle_rad, arm,
+                                  getattr(arm.joints, side).braid_angle_rad.at[j].set(v))
         elif s.kind == "inertia_scale":
             arm = eqx.tree_at(lambda a: a.chain.link_inertia_kg_m2, arm,
                               arm.chain.link_inertia_kg_m2.at[j].multiply(v))
@@ -178,6 +182,11 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     if valve_value is not None or vent is not base.valve.vent_scale:
         arm = eqx.tree_at(lambda a: a.valve, arm, _fitted_valve(
             base.valve, structure.valve_law, valve_value, vent))
+    for i, s in enumerate(structure.specs):
+        if s.kind == "antagonist_flow_scale":  # after the fitted fv: a factor on one muscle
+            scale = jnp.broadcast_to(arm.valve.flow_scale, (base.n_muscles,))
+            arm = eqx.tree_at(lambda a: a.valve.flow_scale, arm,
+                              scale.at[2 * s.joint + 1].set(scale[2 * s.joint] * values[i]))
     held = tuple(j for j in range(base.n_joints) if j not in structure.moving)
     return arm.with_imperfections(command_delay_s=delay, angle_offset_rad=offsets,
                                   held_joints=held, braid=braid)
@@ -192,7 +201,7 @@ def _fitted_valve(base: ValveParams, valve_law: str, value: Array | None,
     if value is not None and valve_law == "constant":
         constant = value
     elif value is not None:
-        constant, scale = None, value / (base.flow_constant_cm3_s * 1.0e-6)
+        constant, scale = None, base.flow_scale * value / (base.flow_constant_cm3_s * 1.0e-6)
     return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=constant,
                        max_wn_rad_s=base.max_wn_rad_s, flow_scale=scale, vent_scale=vent_scale)
 

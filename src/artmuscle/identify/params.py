@@ -16,6 +16,8 @@ kind                           meaning (model term)                             
 ``eps0_antagonist``            rest contraction of the antagonist ``eps20``           1
 ``k``                          Tondu's ``k`` of both muscles of the pair (3.1)        1
 ``k_agonist``, ``k_antagonist``  ``k`` of one muscle                                  1
+``braid_angle_rad``            braid angle at rest ``alpha0`` of both muscles (3.1)   rad
+``antagonist_flow_scale``      factor on ``fv`` of the antagonist's valve (3.3)       1
 ``angle_offset_rad``           sensor offset: ``q_measured = q_model + offset``       rad
 ``valve.flow_constant_m3_s``   ``fv`` of ``wn = 2 pi fv / V`` (3.3)                   m^3/s
 ``valve.constant_wn_rad_s``    a volume-independent ``wn`` (3.2)                      rad/s
@@ -49,7 +51,7 @@ from artmuscle.model.muscle import eps_max
 
 JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale", "com_scale",
                "eps0_agonist", "eps0_antagonist", "k", "k_agonist", "k_antagonist",
-               "angle_offset_rad")
+               "angle_offset_rad", "braid_angle_rad", "antagonist_flow_scale")
 HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
                     "hysteresis.yield_contraction")
 #: Options of the braid element: free only when named (not in its default free set).
@@ -102,6 +104,11 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return float(np.asarray(jp.agonist.k)[j])
     if kind == "k_antagonist":
         return float(np.asarray(jp.antagonist.k)[j])
+    if kind == "braid_angle_rad":
+        return float(np.asarray(jp.agonist.braid_angle_rad)[j])
+    if kind == "antagonist_flow_scale":
+        scale = np.broadcast_to(np.asarray(arm.valve.flow_scale), (arm.n_muscles,))
+        return float(scale[2 * j + 1] / scale[2 * j])
     if kind in ("inertia_scale", "com_scale"):
         return 1.0
     imp = arm.imperfections
@@ -148,6 +155,10 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.8, 2.0
     if kind == "angle_offset_rad":
         return -0.3, 0.3
+    if kind == "braid_angle_rad":
+        return 0.2, 0.7  # 11.5 to 40 degrees
+    if kind == "antagonist_flow_scale":
+        return 0.1, 10.0
     if kind == "valve.flow_constant_m3_s":
         return 0.05 * start, 20.0 * start
     if kind == "valve.constant_wn_rad_s":

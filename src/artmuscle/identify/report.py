@@ -116,6 +116,11 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
             data["valve"]["vent_scale"] = v
             continue
         joint = data["joints"][spec.joint]
+        if spec.kind == "antagonist_flow_scale":
+            fs = list(data["valve"].get("flow_scale") or [1.0] * 2 * len(data["joints"]))
+            fs[2 * spec.joint + 1] = fs[2 * spec.joint] * v
+            data["valve"]["flow_scale"] = fs
+            continue
         if spec.kind in ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
                          "eps0_antagonist"):
             joint[spec.kind] = v
@@ -131,6 +136,9 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
                  if spec.kind == "k" or spec.kind == f"k_{m}"]
             for t in targets:
                 joint[t]["k"] = v
+        elif spec.kind == "braid_angle_rad":
+            for t in [m for m in ("muscle", "agonist", "antagonist") if joint.get(m)]:
+                joint[t]["braid_angle_deg"] = math.degrees(v)
         elif spec.kind == "inertia_scale":
             inertia = joint["link"]["inertia_kg_m2"]
             joint["link"]["inertia_kg_m2"] = (inertia * v if isinstance(inertia, float)
