@@ -285,7 +285,7 @@ def _initial_rate(log: MotionLog, i: int) -> float:
 
 
 def approach_path(t_s: np.ndarray, q_rad: np.ndarray, t0_s: float, path_rad: float = 0.5,
-                  step_rad: float = 2.0e-3, max_points: int = 1000) -> np.ndarray:
+                  step_rad: float = 5.0e-3, max_points: int = 1000) -> np.ndarray:
     """The angle path ``(H, n)`` that brought the joints to their angles at ``t0_s``: the
     history the braid states of a window start from (:func:`braid_states_after`).
 
@@ -297,7 +297,10 @@ def approach_path(t_s: np.ndarray, q_rad: np.ndarray, t0_s: float, path_rad: flo
             joints). Longer ago the braid has forgotten (``R dq / l0`` of 0.5 rad is dozens of
             yield contractions).
         step_rad: a point is kept when a joint has moved this far from the last one kept
-            (sensor noise at rest stays out).
+            (sensor noise at rest stays out). 5 mrad: the lab elbow's potentiometer jumps by
+            +-2.2 mrad at rest, and with the former 2 mrad its noise was kept as travel whose
+            many small reversals wiped the braid states out (``z`` near 0 after a long rest
+            instead of saturated by the approach).
         max_points: at most this many points (the latest).
 
     Returns:
