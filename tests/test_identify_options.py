@@ -135,3 +135,27 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
     assert float(arm.joints.agonist.braid_angle_rad[1]) == pytest.approx(
         ident["elbow.braid_angle_rad"]["value"])
     assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)
+
+
+# ----------------------------------------------------------------------------- candidate
+CANDIDATE = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_stiction_robot.toml"
+SHARED = Path("/work/shared/data/lab_elbow")
+#: the candidate on the windows it was not trained on (docs/identification.md), fit %.
+CANDIDATE_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 95.36,
+                      (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 94.49,
+                      (LAB_PRES4, "@27.6:32.1"): 96.00,
+                      (LAB_PRES4, "@52.4:56.9"): 92.82}
+
+
+@pytest.mark.parametrize("log", [LAB_PRES4, SHARED / "simwithinitpres2step.csv.gz"],
+                         ids=["pres4", "pres2"])
+def test_the_stiction_candidate_predicts_its_held_out_windows_as_documented(log):
+    if not log.is_file():
+        pytest.skip("the shared lab elbow logs are not here")
+    cases = {f"{p}{w}": want for (p, w), want in CANDIDATE_HELD_OUT.items() if p == log}
+    r = CliRunner().invoke(app, ["predict", *cases, "--robot", str(CANDIDATE), *ELBOW,
+                                 *LAB_ARGS, "--json"])
+    assert r.exit_code == 0, r.output
+    got = _json(r)["fit_percent"]
+    for w, want in cases.items():
+        assert got[w] == pytest.approx(want, abs=0.05), w

@@ -152,10 +152,10 @@ SHARED = Path("/work/shared/data/lab_elbow")
 #: 0-57.5 s of simwithinitpres4step (examples/data/README.md): both of its held-out windows.
 LAB_PRES4 = REPO / "examples" / "data" / "lab_elbow_pres4step.csv.gz"
 #: thesis_arm_2dof_lab on windows it was not trained on (docs/identification.md), fit %.
-LAB_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 92.37,
-                (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 92.98,
-                (LAB_PRES4, "@27.6:32.1"): 94.56,
-                (LAB_PRES4, "@52.4:56.9"): 93.77}
+LAB_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 92.39,
+                (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 92.97,
+                (LAB_PRES4, "@27.6:32.1"): 94.58,
+                (LAB_PRES4, "@52.4:56.9"): 93.72}
 
 
 def _lab_predict(path: Path) -> None:
