@@ -154,20 +154,31 @@ def build_problem(system: str, N: int = 100, dt_s: float = 0.01):
     return label, ocp, us0
 
 
-def run(system: str, iters: int, repeat: int) -> dict:
+#: Step sizes per line-search round (``ilqr.solve(line_search_batch=...)``) of each system
+#: unless ``--line-search-batch`` is given: the 7-DoF arm rarely takes the full step, and a
+#: vmapped round of 4 costs 1.15x one forward pass there (48 vs 42 ms, one run).
+LINE_SEARCH_BATCH = {"thesis_arm_7dof": 4}
+
+
+def run(system: str, iters: int, repeat: int, batch: int | None = None) -> dict:
+    import functools
+
     from artmuscle.ocp import ilqr
 
     label, ocp, us0 = build_problem(system)
-    cold = ilqr.solve(ocp, us0, max_iter=iters, tol=0.0, atol=0.0)
+    batch = LINE_SEARCH_BATCH.get(system, 1) if batch is None else batch
+    solve = functools.partial(ilqr.solve, line_search_batch=batch)
+    cold = solve(ocp, us0, max_iter=iters, tol=0.0, atol=0.0)
     best = best_cpu = float("inf")
     for _ in range(repeat):
         c0 = time.process_time()
-        warm = ilqr.solve(ocp, us0, max_iter=iters, tol=0.0, atol=0.0)
+        warm = solve(ocp, us0, max_iter=iters, tol=0.0, atol=0.0)
         cpu = time.process_time() - c0
         best = min(best, warm.ms_per_iteration)
         best_cpu = min(best_cpu, 1e3 * cpu / max(int(warm.iterations), 1))
-    conv = ilqr.solve(ocp, us0, max_iter=200)
-    return {"system": label, "nx": ocp.nx, "nu": ocp.nu, "N": ocp.N,
+    conv = solve(ocp, us0, max_iter=200)
+    return {"system": label, "line_search_batch": batch, "nx": ocp.nx, "nu": ocp.nu,
+            "N": ocp.N,
             "ms_per_iteration": best, "cpu_ms_per_iteration": best_cpu,
             "compile_time_s": float(cold.compile_time_s),
             "iterations_to_converge": int(conv.iterations), "converged": bool(conv.converged),
@@ -276,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", default="independent", choices=["independent", "co-contraction"])
     ap.add_argument("--baseline-src", default=None,
                     help="another checkout's src/ to time the tasks' warm solves with")
+    ap.add_argument("--line-search-batch", type=int, default=None,
+                    help="step sizes per line-search round (default: LINE_SEARCH_BATCH)")
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cores", type=int, default=1)
@@ -295,15 +308,16 @@ def main(argv: list[str] | None = None) -> int:
     systems = (["synthetic", "thesis_arm_2dof", "thesis_arm_7dof"] if args.system == "all"
                else [args.system])
     head = (f"{'system':34} {'nx':>3} {'nu':>3} {'N':>4} {'ms/iter':>8} {'cpu ms':>7} "
-            f"{'compile s':>9} {'iters':>5} {'conv':>5}  reference ms/iter (2-DoF, N=100)")
+            f"{'compile s':>9} {'iters':>5} {'conv':>5} {'batch':>5}  "
+            "reference ms/iter (2-DoF, N=100)")
     print(head)
     print("-" * len(head), flush=True)
     for name in systems:
-        r = run(name, args.iters, args.repeat)
+        r = run(name, args.iters, args.repeat, args.line_search_batch)
         print(f"{r['system']:34} {r['nx']:>3} {r['nu']:>3} {r['N']:>4} "
               f"{r['ms_per_iteration']:>8.2f} {r['cpu_ms_per_iteration']:>7.2f} "
               f"{r['compile_time_s']:>9.1f} {r['iterations_to_converge']:>5} "
-              f"{r['converged']!s:>5}  {REFERENCE}", flush=True)
+              f"{r['converged']!s:>5} {r['line_search_batch']:>5}  {REFERENCE}", flush=True)
     return 0
 
 

@@ -392,3 +392,19 @@ def test_second_order_model_reaches_the_same_optimum_in_no_more_iterations(pendu
     a = ilqr.solve(lq, tol=1e-13)
     b = ilqr.solve(lq, tol=1e-13, second_order=True)
     np.testing.assert_allclose(b.us, a.us, atol=1e-12)
+
+
+@pytest.mark.parametrize("batch", [2, 11])
+def test_batched_line_search_takes_the_same_steps(pendulum_solution, batch):
+    """``line_search_batch``: the step sizes tried a round at a time (2: six rounds, the
+    last padded; 11: all at once) give the one-at-a-time search's iterates, to rounding."""
+    ocp, sol = pendulum_solution
+    wide = ilqr.solve(ocp, 0.5 * jnp.ones((ocp.N, 1)), max_iter=200, line_search_batch=batch)
+    assert int(wide.iterations) == int(sol.iterations)
+    alphas = np.asarray(sol.alpha_history)[1:int(sol.iterations) + 1]
+    # the search went past the first round of 2 at least once (a step of 10^-0.6)
+    assert np.any((alphas > 0.0) & (alphas < 0.3))
+    np.testing.assert_allclose(np.asarray(wide.alpha_history), np.asarray(sol.alpha_history),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(wide.us), np.asarray(sol.us), atol=1e-9)
+    assert float(wide.cost) == pytest.approx(float(sol.cost), rel=1e-12)

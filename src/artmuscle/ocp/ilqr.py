@@ -88,13 +88,15 @@ class ILQRSettings(eqx.Module):
     z_min: Array
     alphas: Array
     second_order: bool = eqx.field(static=True)
+    line_search_batch: int = eqx.field(static=True)
 
     def __init__(self, max_iter: int = 100, *, tol: float = 1e-10, atol: float = 1e-12,
                  mu0: float = 1e-6, mu_min: float = 1e-6, mu_max: float = 1e10,
                  mu_factor: float = 1.6, mu_converged: float = 1e-5, z_min: float = 0.0,
                  alphas: ArrayLike | None = None, qp_iters: int = 6,
                  qp_line_search: int = 12, regularisation: str = "control",
-                 relinearise_last: bool = True, second_order: bool = False):
+                 relinearise_last: bool = True, second_order: bool = False,
+                 line_search_batch: int = 1):
         self.max_iter = int(check_range("max_iter", max_iter, 0, None))
         self.qp_iters = int(check_range("qp_iters", qp_iters, 1, None))
         self.qp_line_search = int(check_range("qp_line_search", qp_line_search, 1, None))
@@ -107,6 +109,9 @@ class ILQRSettings(eqx.Module):
         # one-iteration MPC tick); the returned gains are then those of the previous point
         self.relinearise_last = bool(relinearise_last)
         self.second_order = bool(second_order)
+        # step sizes tried together, in one vmapped forward pass, per line-search round
+        self.line_search_batch = int(check_range("line_search_batch", line_search_batch, 1,
+                                                 None))
         self.tol = jnp.asarray(check_range("tol", tol, 0.0, None), dtype=float)
         self.atol = jnp.asarray(check_range("atol", atol, 0.0, None), dtype=float)
         self.mu0 = jnp.asarray(check_range("mu0", mu0, 0.0, None), dtype=float)
@@ -505,20 +510,33 @@ def _iteration(ocp: OptimalControlProblem, st: ILQRSettings) -> Callable[[_State
             return (z > st.z_min) & (e > 0.0) & jnp.isfinite(J_a) & (J_a < s.cost)
 
         # backtracking: the full step first (usually accepted), then the shorter ones in turn
-        # until one is acceptable; one forward pass in the program keeps the compile small
+        # until one is acceptable. With line_search_batch = B > 1 each round tries B steps
+        # at once (one vmapped forward pass) and takes the largest acceptable one: the same
+        # step as one at a time, in fewer, wider rounds
+        B = st.line_search_batch
+        n_rounds = -(-st.alphas.shape[0] // B)
+        alphas = jnp.concatenate([st.alphas, jnp.full(n_rounds * B - st.alphas.shape[0],
+                                                      st.alphas[-1])])
+
         def untried(c):
             i, accept = c[0], c[1]
-            return (~accept) & (i < st.alphas.shape[0])
+            return (~accept) & (i < n_rounds)
 
-        def try_step(c):
+        def try_steps(c):
             i = c[0]
-            a = st.alphas[i]
-            xs_a, us_a, J_a = _forward(ocp, s.xs, s.us, s.bwd, a)
-            return i + 1, acceptable(a, J_a), xs_a, us_a, J_a, a
+            if B == 1:
+                a = alphas[i]
+                xs_a, us_a, J_a = _forward(ocp, s.xs, s.us, s.bwd, a)
+                return i + 1, acceptable(a, J_a), xs_a, us_a, J_a, a
+            a = jax.lax.dynamic_slice_in_dim(alphas, i * B, B)
+            xs_b, us_b, J_b = jax.vmap(lambda ab: _forward(ocp, s.xs, s.us, s.bwd, ab))(a)
+            ok = jax.vmap(acceptable)(a, J_b)
+            j = jnp.argmax(ok)  # the largest acceptable step of the round (0 if none)
+            return i + 1, jnp.any(ok), xs_b[j], us_b[j], J_b[j], a[j]
 
         c0 = (jnp.zeros((), jnp.int32), jnp.array(False), s.xs, s.us, s.cost,
               jnp.zeros((), dtype=dtype))
-        _, accept, xs_a, us_a, J_a, a = jax.lax.while_loop(untried, try_step, c0)
+        _, accept, xs_a, us_a, J_a, a = jax.lax.while_loop(untried, try_steps, c0)
         return accept, xs_a, us_a, J_a, jnp.where(accept, a, 0.0)
 
     def no_search(s: _State):
@@ -698,7 +716,8 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
           mu_max: float = 1e10, mu_factor: float = 1.6, mu_converged: float = 1e-5,
           z_min: float = 0.0, alphas: ArrayLike | None = None, qp_iters: int = 6,
           regularisation: str = "control", second_order: bool = False,
-          callback: ProgressCallback | None = None, throw: bool = False) -> Solution:
+          line_search_batch: int = 1, callback: ProgressCallback | None = None,
+          throw: bool = False) -> Solution:
     """Solve a box-constrained optimal-control problem by iLQR / control-limited DDP.
 
     See the module docstring for the algorithm (thesis 4.12-4.23; Tassa et al. 2012, 2014).
@@ -724,6 +743,11 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
             than Gauss-Newton model (static; its program compiles longer and an iteration
             costs some 2-5x more). For objectives that reward speed, where the Gauss-Newton
             model is nearly flat along the step and the line search creeps.
+        line_search_batch: step sizes tried at once in the line search (static): one
+            vmapped forward pass per round of this many ``alphas``, the largest acceptable
+            one taken (the same step as trying them one by one). For problems whose full
+            step is rarely accepted (the 7-DoF arm), where a round of several costs little
+            more than one.
         callback: ``callback(iteration, cost, mu, alpha)`` called for every iteration in
             order (for a progress display); iteration 0 is the guess. The iterations run
             in compiled chunks (:data:`PROGRESS_CHUNK` first, then about
@@ -743,7 +767,8 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
     settings = ILQRSettings(max_iter, tol=tol, atol=atol, mu0=mu0, mu_min=mu_min,
                             mu_max=mu_max, mu_factor=mu_factor, mu_converged=mu_converged,
                             z_min=z_min, alphas=alphas, qp_iters=qp_iters,
-                            regularisation=regularisation, second_order=second_order)
+                            regularisation=regularisation, second_order=second_order,
+                            line_search_batch=line_search_batch)
     if us0 is None:
         us0 = default_guess(ocp)
     us0 = np.asarray(us0, dtype=ocp.x0.dtype)  # checked on the host: no eager programs

@@ -19,6 +19,7 @@ guess is therefore a deliberate swing (one direction first), plus seeded noise.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 import equinox as eqx
@@ -64,6 +65,21 @@ class ControlledArm(eqx.Module):
         p, dp_du = self.pressures_pa(u_bar), jax.jacfwd(self.pressures_pa)(u_bar)
         k, fx, fp = self.arm.dynamics_and_jacobians(t, x, p)
         return k, fx, fp @ dp_du
+
+    # the split step's interface (RK4Discretisation(implicit_damping=True)), in bar
+    def step(self, x: Array, u_bar: Array, dt_s: ArrayLike,
+             implicit_damping: bool = False) -> Array:
+        """:meth:`artmuscle.model.arm.Arm.step` for controls in bar."""
+        return self.arm.step(x, self.pressures_pa(u_bar), dt_s, implicit_damping)
+
+    def without_damping(self) -> ControlledArm:
+        """The same plant without the joints' viscous friction."""
+        return ControlledArm(self.arm.without_damping(), self.input_map)
+
+    def damping_step_linearised(self, x: Array, dt_s: ArrayLike
+                                ) -> tuple[Array, Callable[[Array], Array]]:
+        """:meth:`artmuscle.model.arm.Arm.damping_step_linearised` (no control enters)."""
+        return self.arm.damping_step_linearised(x, dt_s)
 
 
 class Task(eqx.Module):
@@ -314,8 +330,18 @@ def _setup(arm: Arm, case: Case, pressure_sum_bar: ArrayLike | None, load_kg: fl
 def _problem(plant: ControlledArm, running: WeightedSum, terminal: WeightedSum, x0: Array,
              n_steps: int, dt_s: float) -> OptimalControlProblem:
     lo, hi = _bounds_bar(plant.arm, plant.input_map)
-    return OptimalControlProblem(RK4Discretisation(plant, dt_s), running, terminal, lo, hi,
-                                 x0, n_steps, dt_s)
+    step = RK4Discretisation(plant, dt_s, implicit_damping=split_damping(plant.arm))
+    return OptimalControlProblem(step, running, terminal, lo, hi, x0, n_steps, dt_s)
+
+
+#: Joints beyond which a task's step splits off the viscous friction (the 7-DoF arm's light
+#: links: damping modes up to 1.5e4 s^-1, docs/ilqr.md); the 2-DoF arms keep plain RK4.
+SPLIT_DAMPING_ABOVE_JOINTS = 2
+
+
+def split_damping(arm: Arm) -> bool:
+    """Whether the tasks on ``arm`` use the split step (``implicit_damping``): static."""
+    return arm.n_joints > SPLIT_DAMPING_ABOVE_JOINTS
 
 
 # ---------------------------------------------------------------------- the tasks
