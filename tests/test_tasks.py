@@ -152,3 +152,19 @@ def test_max_joint_speed_converges_from_five_seeds_to_a_kkt_point(case):
         assert projected_gradient_rel(t.ocp, sol.us) <= 1e-6
         costs.append(float(sol.cost))
     assert np.ptp(costs) <= 1e-8 * np.abs(costs).max()
+
+
+def test_seven_dof_tasks_use_the_split_step_and_the_two_dof_ones_plain_rk4():
+    """The 7-DoF arm's tasks integrate with the split step (its stiff damping modes), whose
+    plant step is the arm's on the mapped pressures; the thesis's 2-DoF arm keeps RK4."""
+    from artmuscle.tasks.problems import split_damping
+
+    arm7 = load_robot("thesis_arm_7dof")
+    assert split_damping(arm7) and not split_damping(ARM)
+    task = tasks.reach(arm7, "independent", horizon_s=0.1, dt_s=0.01)
+    assert task.ocp.dynamics.implicit_damping
+    assert not tasks.reach(ARM, horizon_s=0.1).ocp.dynamics.implicit_damping
+    x, u = task.ocp.x0.at[7].set(1.0), jnp.asarray(task.us0[0])
+    np.testing.assert_array_equal(
+        task.ocp.dynamics(x, u),
+        task.arm.step(x, task.plant.pressures_pa(u), 0.01, implicit_damping=True))

@@ -21,8 +21,12 @@ from artmuscle.tasks.metrics import (
     limit_violation_rad,
     stiffness_profiles,
 )
-from artmuscle.tasks.problems import Task
+from artmuscle.tasks.problems import Task, split_damping
 from artmuscle.tasks.registry import definition
+
+#: Step sizes per line-search round on the arms with the split step (7-DoF): a vmapped round
+#: of 4 forward passes costs 1.15x one there (48 vs 42 ms, one run; ``ilqr.solve``).
+WIDE_LINE_SEARCH_BATCH = 4
 
 
 @dataclass
@@ -112,9 +116,12 @@ def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
             separates seeds, without hundreds of creeping iterations on the speed tasks.
         callback: progress callback ``(iteration, cost, mu, alpha)``.
         solver_options: forwarded to :func:`artmuscle.ocp.ilqr.solve`, over the task's
-            own defaults (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`).
+            own defaults (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`; on the
+            7-DoF arm also ``line_search_batch=WIDE_LINE_SEARCH_BATCH``).
     """
     options = {**dict(definition(task).solver_options), **solver_options}
+    if split_damping(task.arm):  # the 7-DoF arm: its full step is rarely accepted
+        options.setdefault("line_search_batch", WIDE_LINE_SEARCH_BATCH)
     sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, tol=tol, **options)
     return outcome_of(task, sol, seed=seed)
 
