@@ -155,12 +155,14 @@ def test_max_joint_speed_converges_from_five_seeds_to_a_kkt_point(case):
 
 
 def test_seven_dof_tasks_use_the_split_step_and_the_two_dof_ones_plain_rk4():
-    """The 7-DoF arm's tasks integrate with the split step (its stiff damping modes), whose
-    plant step is the arm's on the mapped pressures; the thesis's 2-DoF arm keeps RK4."""
+    """The 7-DoF arm's tasks above 5 ms integrate with the split step (its stiff damping
+    modes), whose plant step is the arm's on the mapped pressures; the thesis's 2-DoF arm,
+    and the 7-DoF at 5 ms, keep RK4."""
     from artmuscle.tasks.problems import split_damping
 
     arm7 = load_robot("thesis_arm_7dof")
-    assert split_damping(arm7) and not split_damping(ARM)
+    assert split_damping(arm7, 0.01) and not split_damping(arm7, 0.005)
+    assert not split_damping(ARM, 0.01)
     task = tasks.reach(arm7, "independent", horizon_s=0.1, dt_s=0.01)
     assert task.ocp.dynamics.implicit_damping
     assert not tasks.reach(ARM, horizon_s=0.1).ocp.dynamics.implicit_damping

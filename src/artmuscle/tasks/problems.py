@@ -330,18 +330,19 @@ def _setup(arm: Arm, case: Case, pressure_sum_bar: ArrayLike | None, load_kg: fl
 def _problem(plant: ControlledArm, running: WeightedSum, terminal: WeightedSum, x0: Array,
              n_steps: int, dt_s: float) -> OptimalControlProblem:
     lo, hi = _bounds_bar(plant.arm, plant.input_map)
-    step = RK4Discretisation(plant, dt_s, implicit_damping=split_damping(plant.arm))
+    step = RK4Discretisation(plant, dt_s, implicit_damping=split_damping(plant.arm, dt_s))
     return OptimalControlProblem(step, running, terminal, lo, hi, x0, n_steps, dt_s)
 
 
-#: Joints beyond which a task's step splits off the viscous friction (the 7-DoF arm's light
-#: links: damping modes up to 1.5e4 s^-1, docs/ilqr.md); the 2-DoF arms keep plain RK4.
-SPLIT_DAMPING_ABOVE_JOINTS = 2
+#: Beyond 2 joints (the 7-DoF arm's light links: damping modes up to 1.5e4 s^-1,
+#: docs/ilqr.md) and 5 ms, a task's step splits off the viscous friction; at 5 ms plain RK4
+#: holds on the tasks and is closer to a 0.25 ms reference (7-DoF reach: 0.001 vs 0.83 deg).
+SPLIT_DAMPING_ABOVE = (2, 0.005)
 
 
-def split_damping(arm: Arm) -> bool:
-    """Whether the tasks on ``arm`` use the split step (``implicit_damping``): static."""
-    return arm.n_joints > SPLIT_DAMPING_ABOVE_JOINTS
+def split_damping(arm: Arm, dt_s: float) -> bool:
+    """Whether the tasks on ``arm`` at step ``dt_s`` (s) use the split step (static)."""
+    return arm.n_joints > SPLIT_DAMPING_ABOVE[0] and dt_s > SPLIT_DAMPING_ABOVE[1] + 1e-12
 
 
 # ---------------------------------------------------------------------- the tasks

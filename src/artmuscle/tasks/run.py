@@ -24,8 +24,8 @@ from artmuscle.tasks.metrics import (
 from artmuscle.tasks.problems import Task, split_damping
 from artmuscle.tasks.registry import definition
 
-#: Step sizes per line-search round on the arms with the split step (7-DoF): a vmapped round
-#: of 4 forward passes costs 1.15x one there (48 vs 42 ms, one run; ``ilqr.solve``).
+#: Step sizes per line-search round where the tasks use the split step (7-DoF): a vmapped
+#: round of 4 forward passes costs 1.15x one there (48 vs 42 ms, one run; ``ilqr.solve``).
 WIDE_LINE_SEARCH_BATCH = 4
 
 
@@ -120,7 +120,7 @@ def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
             7-DoF arm also ``line_search_batch=WIDE_LINE_SEARCH_BATCH``).
     """
     options = {**dict(definition(task).solver_options), **solver_options}
-    if split_damping(task.arm):  # the 7-DoF arm: its full step is rarely accepted
+    if split_damping(task.arm, float(task.ocp.dt_s)):  # 7-DoF: the full step rarely holds
         options.setdefault("line_search_batch", WIDE_LINE_SEARCH_BATCH)
     sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, tol=tol, **options)
     return outcome_of(task, sol, seed=seed)
