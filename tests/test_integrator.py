@@ -40,11 +40,26 @@ def _rollout(step, x0, us):
 
 rollout = eqx.filter_jit(_rollout)
 
-# Measured (split step at 10 ms against RK4 at 0.25 ms, 3 s): throw guess 0.64 deg and
-# 0.065 rad/s at most (plain RK4 at 10 ms: 0.009 deg there; the split costs accuracy where
-# RK4 is stable); from near the lock 9.8 deg and 1.4 rad/s (plain RK4 at 10 ms: 1e200).
-Q_TOL_THROW_DEG, DQ_TOL_THROW = 0.8, 0.08
+# Measured (split step at 10 ms against RK4 at 0.25 ms, 3 s, the guess's controls in bar
+# through the task's input map): throw guess 1.43 deg and 0.61 rad/s at most (plain RK4 at
+# 5 ms: 0.0014 deg; the split costs accuracy where RK4 is stable); from near the lock
+# 10.9 deg and 1.43 rad/s, where plain RK4 at 10 ms overflows (|dq| 4e27).
+Q_TOL_THROW_DEG, DQ_TOL_THROW = 1.6, 0.7
 Q_TOL_LOCK_DEG, DQ_TOL_LOCK = 12.0, 1.8
+
+
+def split_errors(x0, us, plant):
+    """Largest joint-angle (deg) and rate (rad/s) errors of the split step at 10 ms against
+    RK4 at 0.25 ms over ``us`` (bar), and the plain RK4 rollout at 10 ms."""
+    split = RK4Discretisation(plant, 0.01, implicit_damping=True)
+    fine = RK4Discretisation(plant, 0.01 / 40)  # plain RK4, 40 steps per knot
+    n = plant.arm.n_joints
+    ref = np.asarray(rollout(fine, x0, jnp.repeat(us, 40, axis=0)))[::40]
+    xs = np.asarray(rollout(split, x0, us))
+    assert np.isfinite(xs).all()
+    return (float(np.rad2deg(np.abs(xs[:, :n] - ref[:, :n]).max())),
+            float(np.abs(xs[:, n:2 * n] - ref[:, n:2 * n]).max()),
+            np.asarray(rollout(RK4Discretisation(plant, 0.01), x0, us)))
 
 
 @pytest.mark.slow
@@ -56,21 +71,14 @@ def test_seven_dof_at_10_ms_tracks_a_fine_step_reference_over_the_throw():
 
     arm = load_robot("thesis_arm_7dof")
     task = tasks.throw(arm, "independent", horizon_s=3.0, dt_s=0.01)
-    us = jnp.asarray(task.us0)
+    us = jnp.asarray(task.us0)  # bar
     lo, hi = arm.pressure_bounds_pa
     near_lock = arm.make_state(np.deg2rad([20.0, 85.0, 10.0, 40.0, 0.0, 0.0, 0.0]),
                                dq=[0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                                pressures_pa=0.5 * (lo + hi))
-    split = RK4Discretisation(arm, 0.01, implicit_damping=True)
-    plain = RK4Discretisation(arm, 0.01)
-    fine = RK4Discretisation(arm, 0.01 / 40)  # the same program as plain, 40 steps per knot
     n = arm.n_joints
     for x0, q_tol_deg, dq_tol in ((task.ocp.x0, Q_TOL_THROW_DEG, DQ_TOL_THROW),
                                   (near_lock, Q_TOL_LOCK_DEG, DQ_TOL_LOCK)):
-        ref = np.asarray(rollout(fine, x0, jnp.repeat(us, 40, axis=0)))[::40]
-        xs = np.asarray(rollout(split, x0, us))
-        assert np.isfinite(xs).all()
-        assert np.rad2deg(np.abs(xs[:, :n] - ref[:, :n]).max()) < q_tol_deg
-        assert np.abs(xs[:, n:2 * n] - ref[:, n:2 * n]).max() < dq_tol
-    bad = np.asarray(rollout(plain, near_lock, us))
+        q_err, dq_err, bad = split_errors(x0, us, task.plant)
+        assert q_err < q_tol_deg and dq_err < dq_tol, (q_err, dq_err)
     assert not np.isfinite(bad).all() or np.abs(bad[:, n:2 * n]).max() > 1e3
