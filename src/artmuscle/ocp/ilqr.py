@@ -495,49 +495,57 @@ def _initial_state(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings) -> 
         mu_factor_history=nan_hist.at[0].set(1.0), alpha_history=nan_hist)
 
 
+def _line_search(ocp: OptimalControlProblem, st: ILQRSettings, s: _State
+                 ) -> tuple[Array, Array, Array, Array, Array]:
+    """Forward passes along ``alpha`` from the largest: ``(accept, xs, us, J, alpha)``."""
+    dtype = ocp.x0.dtype
+
+    def expected(a):
+        return -(a * s.bwd.dv1 + a ** 2 * s.bwd.dv2)
+
+    def acceptable(a, J_a):
+        e = expected(a)
+        z = (s.cost - J_a) / jnp.where(e > 0.0, e, 1.0)
+        return (z > st.z_min) & (e > 0.0) & jnp.isfinite(J_a) & (J_a < s.cost)
+
+    # backtracking: the full step first (usually accepted), then the shorter ones in turn
+    # until one is acceptable. With line_search_batch = B > 1 each round tries B steps
+    # at once (one vmapped forward pass) and takes the largest acceptable one: the same
+    # step as one at a time, in fewer, wider rounds
+    B = st.line_search_batch
+    n_rounds = -(-st.alphas.shape[0] // B)
+    alphas = jnp.concatenate([st.alphas, jnp.full(n_rounds * B - st.alphas.shape[0],
+                                                  st.alphas[-1])])
+
+    def untried(c):
+        i, accept = c[0], c[1]
+        return (~accept) & (i < n_rounds)
+
+    def try_steps(c):
+        i = c[0]
+        if B == 1:
+            a = alphas[i]
+            xs_a, us_a, J_a = _forward(ocp, s.xs, s.us, s.bwd, a)
+            return i + 1, acceptable(a, J_a), xs_a, us_a, J_a, a
+        a = jax.lax.dynamic_slice_in_dim(alphas, i * B, B)
+        xs_b, us_b, J_b = jax.vmap(lambda ab: _forward(ocp, s.xs, s.us, s.bwd, ab))(a)
+        ok = jax.vmap(acceptable)(a, J_b)
+        j = jnp.argmax(ok)  # the largest acceptable step of the round (0 if none)
+        return i + 1, jnp.any(ok), xs_b[j], us_b[j], J_b[j], a[j]
+
+    c0 = (jnp.zeros((), jnp.int32), jnp.array(False), s.xs, s.us, s.cost,
+          jnp.zeros((), dtype=dtype))
+    _, accept, xs_a, us_a, J_a, a = jax.lax.while_loop(untried, try_steps, c0)
+    return accept, xs_a, us_a, J_a, jnp.where(accept, a, 0.0)
+
+
 def _iteration(ocp: OptimalControlProblem, st: ILQRSettings) -> Callable[[_State], _State]:
     """One iteration as ``state -> state`` (its first call only linearises at the guess)."""
     dtype = ocp.x0.dtype
     zeros_bwd = _zero_backward(ocp.N, ocp.nx, ocp.nu)
 
     def line_search(s: _State):
-        def expected(a):
-            return -(a * s.bwd.dv1 + a ** 2 * s.bwd.dv2)
-
-        def acceptable(a, J_a):
-            e = expected(a)
-            z = (s.cost - J_a) / jnp.where(e > 0.0, e, 1.0)
-            return (z > st.z_min) & (e > 0.0) & jnp.isfinite(J_a) & (J_a < s.cost)
-
-        # backtracking: the full step first (usually accepted), then the shorter ones in turn
-        # until one is acceptable. With line_search_batch = B > 1 each round tries B steps
-        # at once (one vmapped forward pass) and takes the largest acceptable one: the same
-        # step as one at a time, in fewer, wider rounds
-        B = st.line_search_batch
-        n_rounds = -(-st.alphas.shape[0] // B)
-        alphas = jnp.concatenate([st.alphas, jnp.full(n_rounds * B - st.alphas.shape[0],
-                                                      st.alphas[-1])])
-
-        def untried(c):
-            i, accept = c[0], c[1]
-            return (~accept) & (i < n_rounds)
-
-        def try_steps(c):
-            i = c[0]
-            if B == 1:
-                a = alphas[i]
-                xs_a, us_a, J_a = _forward(ocp, s.xs, s.us, s.bwd, a)
-                return i + 1, acceptable(a, J_a), xs_a, us_a, J_a, a
-            a = jax.lax.dynamic_slice_in_dim(alphas, i * B, B)
-            xs_b, us_b, J_b = jax.vmap(lambda ab: _forward(ocp, s.xs, s.us, s.bwd, ab))(a)
-            ok = jax.vmap(acceptable)(a, J_b)
-            j = jnp.argmax(ok)  # the largest acceptable step of the round (0 if none)
-            return i + 1, jnp.any(ok), xs_b[j], us_b[j], J_b[j], a[j]
-
-        c0 = (jnp.zeros((), jnp.int32), jnp.array(False), s.xs, s.us, s.cost,
-              jnp.zeros((), dtype=dtype))
-        _, accept, xs_a, us_a, J_a, a = jax.lax.while_loop(untried, try_steps, c0)
-        return accept, xs_a, us_a, J_a, jnp.where(accept, a, 0.0)
+        return _line_search(ocp, st, s)
 
     def no_search(s: _State):
         return s.fresh, s.xs, s.us, s.cost, jnp.zeros((), dtype=dtype)
