@@ -154,19 +154,28 @@ def test_max_joint_speed_converges_from_five_seeds_to_a_kkt_point(case):
     assert np.ptp(costs) <= 1e-8 * np.abs(costs).max()
 
 
-def test_seven_dof_tasks_use_the_split_step_and_the_two_dof_ones_plain_rk4():
+def test_seven_dof_tasks_use_the_split_step_and_the_two_dof_ones_plain_rk4(monkeypatch):
     """The 7-DoF arm's tasks above 5 ms integrate with the split step (its stiff damping
-    modes), whose plant step is the arm's on the mapped pressures; the thesis's 2-DoF arm,
-    and the 7-DoF at 5 ms, keep RK4."""
-    from artmuscle.tasks.problems import split_damping
+    modes); the thesis's 2-DoF arm, and the 7-DoF at 5 ms, keep RK4. The task plant's split
+    step is the arm's on the mapped pressures, and its chained Jacobian that step's (checked
+    on the 2-DoF plant: the same code, seconds instead of minutes of compiling)."""
+    from artmuscle.ocp import RK4Discretisation
+    from artmuscle.tasks import problems
 
     arm7 = load_robot("thesis_arm_7dof")
-    assert split_damping(arm7, 0.01) and not split_damping(arm7, 0.005)
-    assert not split_damping(ARM, 0.01)
-    task = tasks.reach(arm7, "independent", horizon_s=0.1, dt_s=0.01)
-    assert task.ocp.dynamics.implicit_damping
-    assert not tasks.reach(ARM, horizon_s=0.1).ocp.dynamics.implicit_damping
-    x, u = task.ocp.x0.at[7].set(1.0), jnp.asarray(task.us0[0])
-    np.testing.assert_array_equal(
-        task.ocp.dynamics(x, u),
-        task.arm.step(x, task.plant.pressures_pa(u), 0.01, implicit_damping=True))
+    assert problems.split_damping(arm7, 0.01) and not problems.split_damping(arm7, 0.005)
+    assert not problems.split_damping(ARM, 0.01)
+    task = tasks.reach(ARM, horizon_s=0.1)
+    assert not task.ocp.dynamics.implicit_damping
+    # the task build follows the rule (on the 2-DoF arm with the threshold at 1 joint)
+    monkeypatch.setattr(problems, "SPLIT_DAMPING_ABOVE", (1, 0.005))
+    assert tasks.reach(ARM, horizon_s=0.1).ocp.dynamics.implicit_damping
+    split = RK4Discretisation(task.plant, 0.01, implicit_damping=True)
+    x, u = task.ocp.x0.at[2].set(3.0), jnp.asarray(task.us0[0]) + 0.5
+    np.testing.assert_allclose(
+        eqx.filter_jit(split)(x, u),
+        task.arm.step(x, task.plant.pressures_pa(u), 0.01, implicit_damping=True), rtol=1e-12)
+    fx, fu = eqx.filter_jit(split.jacobians)(x, u)
+    ax, au = eqx.filter_jit(jax.jacfwd(split, argnums=(0, 1)))(x, u)
+    np.testing.assert_allclose(fx, ax, rtol=1e-9, atol=1e-9 * float(jnp.abs(ax).max()))
+    np.testing.assert_allclose(fu, au, rtol=1e-9, atol=1e-9 * float(jnp.abs(au).max()))
