@@ -19,6 +19,7 @@ guess is therefore a deliberate swing (one direction first), plus seeded noise.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 import equinox as eqx
@@ -64,6 +65,21 @@ class ControlledArm(eqx.Module):
         p, dp_du = self.pressures_pa(u_bar), jax.jacfwd(self.pressures_pa)(u_bar)
         k, fx, fp = self.arm.dynamics_and_jacobians(t, x, p)
         return k, fx, fp @ dp_du
+
+    # the split step's interface (RK4Discretisation(implicit_damping=True)), in bar
+    def step(self, x: Array, u_bar: Array, dt_s: ArrayLike,
+             implicit_damping: bool = False) -> Array:
+        """:meth:`artmuscle.model.arm.Arm.step` for controls in bar."""
+        return self.arm.step(x, self.pressures_pa(u_bar), dt_s, implicit_damping)
+
+    def without_damping(self) -> ControlledArm:
+        """The same plant without the joints' viscous friction."""
+        return ControlledArm(self.arm.without_damping(), self.input_map)
+
+    def damping_step_linearised(self, x: Array, dt_s: ArrayLike
+                                ) -> tuple[Array, Callable[[Array], Array]]:
+        """:meth:`artmuscle.model.arm.Arm.damping_step_linearised` (no control enters)."""
+        return self.arm.damping_step_linearised(x, dt_s)
 
 
 class Task(eqx.Module):
@@ -314,8 +330,19 @@ def _setup(arm: Arm, case: Case, pressure_sum_bar: ArrayLike | None, load_kg: fl
 def _problem(plant: ControlledArm, running: WeightedSum, terminal: WeightedSum, x0: Array,
              n_steps: int, dt_s: float) -> OptimalControlProblem:
     lo, hi = _bounds_bar(plant.arm, plant.input_map)
-    return OptimalControlProblem(RK4Discretisation(plant, dt_s), running, terminal, lo, hi,
-                                 x0, n_steps, dt_s)
+    step = RK4Discretisation(plant, dt_s, implicit_damping=split_damping(plant.arm, dt_s))
+    return OptimalControlProblem(step, running, terminal, lo, hi, x0, n_steps, dt_s)
+
+
+#: Beyond 2 joints (the 7-DoF arm's light links: damping modes up to 1.5e4 s^-1,
+#: docs/ilqr.md) and 5 ms, a task's step splits off the viscous friction; at 5 ms plain RK4
+#: holds on the tasks and is closer to a 0.25 ms reference (7-DoF reach: 0.001 vs 0.83 deg).
+SPLIT_DAMPING_ABOVE = (2, 0.005)
+
+
+def split_damping(arm: Arm, dt_s: float) -> bool:
+    """Whether the tasks on ``arm`` at step ``dt_s`` (s) use the split step (static)."""
+    return arm.n_joints > SPLIT_DAMPING_ABOVE[0] and dt_s > SPLIT_DAMPING_ABOVE[1] + 1e-12
 
 
 # ---------------------------------------------------------------------- the tasks
