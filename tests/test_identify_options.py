@@ -139,7 +139,7 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
 
 # ----------------------------------------------------------------------------- candidate
 CANDIDATE = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_stiction_robot.toml"
-SHARED = Path("/work/shared/data/lab_elbow")
+SHARED = Path(__file__).resolve().parents[2] / "shared/data/lab_elbow"  # ../shared
 #: the candidate on the windows it was not trained on (docs/identification.md), fit %.
 CANDIDATE_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 95.36,
                       (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 94.49,

@@ -148,7 +148,7 @@ def test_identify_then_predict_gives_the_same_fit_on_the_real_elbow(tmp_path):
 
 
 # ----------------------------------------------------------------------------- lab robot
-SHARED = Path("/work/shared/data/lab_elbow")
+SHARED = Path(__file__).resolve().parents[2] / "shared/data/lab_elbow"  # ../shared
 #: 0-57.5 s of simwithinitpres4step (examples/data/README.md): both of its held-out windows.
 LAB_PRES4 = REPO / "examples" / "data" / "lab_elbow_pres4step.csv.gz"
 #: thesis_arm_2dof_lab on windows it was not trained on (docs/identification.md), fit %.
