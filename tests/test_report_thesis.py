@@ -55,20 +55,29 @@ def test_fig_3_6_barrier_and_dry_friction_rows():
     assert d["barrier_height"]["10"] == pytest.approx(math.exp(10.0))
     assert d["barrier_height"]["20"] == pytest.approx(math.exp(20.0))
     assert d["c13_viscous"] == pytest.approx(1.226, abs=1e-3)
+    assert d["c13_viscous_load"] == pytest.approx(2.4525, abs=1e-3)
     assert d["c13_slope_needed_s_per_m"] == pytest.approx(4.0, abs=0.01)
+    assert d["c13_slope_needed_load_s_per_m"] == pytest.approx(2.0, abs=0.01)
+    assert d["c12_viscous"] == pytest.approx(363.3, abs=0.1)
+    assert _by_claim(out, "(C.12) as reconstructed").agrees
     verdicts = {c.claim: c.agrees for c in out.claims}
     assert all(v for k, v in verdicts.items() if k.startswith("wn at q = 0"))
     assert not _by_claim(out, "lambda = 10").agrees
     assert _by_claim(out, "lambda = 20").agrees
-    c13 = _by_claim(out, "(C.13)")
-    assert not c13.agrees and "4.00 s/m" in c13.why_not
+    c13 = _by_claim(out, "(C.13) at")
+    assert not c13.agrees and "4.00 s/m" in c13.why_not and "2.00 s/m" in c13.why_not
+    assert "not in the text" in c13.why_not
 
 
 def test_dry_friction_bound_formula():
-    # (C.13) is linear in the friction slope and in rm, and inverse in xmax
-    assert exp_model.dry_friction_bound(4.0) == pytest.approx(9.81, abs=1e-9)
-    assert exp_model.dry_friction_bound(1.0, mass_ratio=0.1, xmax_m=0.05) == pytest.approx(
-        4 * exp_model.dry_friction_bound(1.0))
+    # (C.13), the limit of (C.12): linear in the friction slope and in r, inverse in xmax
+    assert exp_model.dry_friction_bound(4.0, 0.05) == pytest.approx(9.81, abs=1e-9)
+    assert exp_model.dry_friction_bound(1.0, 0.1, xmax_m=0.05) == pytest.approx(
+        4 * exp_model.dry_friction_bound(1.0, 0.05))
+    # (C.12) grows with the static friction and as the target nears xmax
+    base = exp_model.dry_friction_bound(1.0, 0.1, 0.05, 0.0, 0.07)
+    assert exp_model.dry_friction_bound(1.0, 0.1, 0.05, 0.1, 0.07) == pytest.approx(4 * base)
+    assert exp_model.dry_friction_bound(1.0, 0.1, 0.05, 0.0, 0.04) < base
 
 
 def test_kI_10_under_both_readings_of_the_lag():

@@ -111,16 +111,63 @@ def _barrier_height(lam: float) -> float:
     return float(b(jnp.zeros(1)))
 
 
-def dry_friction_bound(viscous_slope_s_per_m: float, mass_ratio: float = 0.05,
-                       xmax_m: float = 0.1, g: float = 9.81) -> float:
-    """(C.13): ``kI_lim = (m g / Fmax) ((Fk - Fs) / (Fmax xk_dot)) g / (2 xmax)``, 1/(m s).
+def dry_friction_bound(slope_s_per_m: float, load_ratio: float = 0.1,
+                       muscle_ratio: float | None = None, static_ratio: float = 0.0,
+                       xd_m: float = 0.0, xmax_m: float = 0.1, g: float = 9.81) -> float:
+    """The single-integral bound with the kinetic-friction law (C.12), 1/(m s); (C.13) is its
+    load-independent limit (``xd = 0``, ``m = M``, ``Fs = 0``: the defaults).
+
+    (C.12), reconstructed from its legible factors (the extracted text keeps the symbols and
+    the exponents "2 2 / 2 3", not the layout) by putting (C.10)-(C.11) into the Routh
+    condition of (C.7): ``kI < (M g + Fs)^2 xmax^2 (Fk - Fs) / ((m + M) Fmax^2 (xmax - xd)^3
+    xk_dot)``. With ``rM = M g / Fmax``, ``rm = m g / Fmax``, ``rs = Fs / Fmax`` and
+    ``S = (Fk - Fs) / (Fmax xk_dot)``: ``kI < g (rM + rs)^2 xmax^2 S / ((rm + rM)
+    (xmax - xd)^3)``; with ``xd = 0``, ``rm = rM``, ``rs = 0`` that is (C.13)'s
+    ``(r g / Fmax... ) = r S g / (2 xmax)``.
 
     Args:
-        viscous_slope_s_per_m: ``(Fk - Fs) / (Fmax xk_dot)``, the initial slope of the
-            kinetic-friction law over Fmax, s/m.
-        mass_ratio: ``rm = m g / Fmax``.
+        slope_s_per_m: ``S``, the initial slope of the kinetic-friction law over Fmax, s/m.
+        load_ratio: ``rM = M g / Fmax`` (0.1 in the simulation).
+        muscle_ratio: ``rm = m g / Fmax``; None: equal to ``load_ratio`` (C.13's ``m < M``).
+        static_ratio: ``rs = Fs / Fmax``.
+        xd_m: the desired position, m (0: C.13's ``xmax - xd < xmax``).
+        xmax_m: ``xmax``, m.
+        g: gravity, m/s^2.
     """
-    return mass_ratio * viscous_slope_s_per_m * g / (2.0 * xmax_m)
+    rm = load_ratio if muscle_ratio is None else muscle_ratio
+    return (g * (load_ratio + static_ratio) ** 2 * xmax_m ** 2 * slope_s_per_m
+            / ((rm + load_ratio) * (xmax_m - xd_m) ** 3))
+
+
+def _friction_claims() -> tuple[list, dict]:
+    """Rows of (C.12)/(C.13): what the text lets one evaluate, and what it does not."""
+    # (C.12) with Fs = 0 and the kinetic slope equal to the viscous one at the equilibrium
+    # (S = fv / (Fmax ud), ud = rM xmax / (xmax - xd) from C.11): it must give (C.8)'s 363.
+    rM, rm, xmax, xd, fv_ratio = 0.1, 0.05, 0.1, 0.07, 0.5
+    ud = rM * xmax / (xmax - xd)
+    c12_viscous = dry_friction_bound(fv_ratio / ud, rM, rm, 0.0, xd, xmax)
+    c13_m, c13_big_m = (dry_friction_bound(fv_ratio, r) for r in (rm, rM))
+    need_m, need_big_m = (9.8 / dry_friction_bound(1.0, r) for r in (rm, rM))
+    claims = [
+        number_claim("(C.12) as reconstructed, Fs = 0, the kinetic slope equal to the viscous "
+                     "one at the equilibrium (S = fv / (Fmax ud), C.10-C.11), step to 7 cm",
+                     363.0, c12_viscous, "1/(m s)", "Appendix C: (C.12) must reduce to (C.8)",
+                     rel_tol=0.01),
+        number_claim(
+            "(C.13) at the simulation's only friction slope, fv / Fmax = 0.5 s/m, with the "
+            "text's m g / Fmax = 0.05", 9.8, c13_m, "1/(m s)", "Appendix C, eq. C.13",
+            rel_tol=0.15,
+            why_not=f"(C.13) cannot be evaluated as the thesis did: Fs, Fk and xk_dot of its "
+                    f"kinetic-friction law are not in the text. What is evaluated: (C.12)'s "
+                    f"reduction to (C.8) (the row above) and the slope (Fk - Fs) / (Fmax xk_dot) "
+                    f"that 9.8 implies: {need_m:.2f} s/m with the text's m g / Fmax = {rm:g}, "
+                    f"{need_big_m:.2f} s/m with M g / Fmax = {rM:g} (the load, which is what "
+                    f"(C.12)'s limit gives); at the viscous 0.5 s/m the two readings give "
+                    f"{c13_m:.2f} and {c13_big_m:.2f} 1/(m s)"),
+    ]
+    data = {"c12_viscous": c12_viscous, "c13_viscous": c13_m, "c13_viscous_load": c13_big_m,
+            "c13_slope_needed_s_per_m": need_m, "c13_slope_needed_load_s_per_m": need_big_m}
+    return claims, data
 
 
 def model_figures(quick: bool) -> ExperimentOutput:
@@ -166,20 +213,14 @@ def model_figures(quick: bool) -> ExperimentOutput:
                 "[choice]), a lower wall that iLQR handles without stiff steps"))
     claims.append(number_claim("barrier (4.11) height at a limit, lambda = 20", 4.5e8, h20, "",
                                "Fig. 4.8 axis", rel_tol=0.15))
-    c13 = dry_friction_bound(0.5)
-    need = 9.8 / dry_friction_bound(1.0)
-    claims.append(number_claim(
-        "(C.13) with the simulation's only damping slope, fv / Fmax = 0.5 s/m", 9.8, c13,
-        "1/(m s)", "Appendix C, eq. C.13", rel_tol=0.15,
-        why_not=f"Fs, Fk and xk_dot of the kinetic-friction law are not in the text; 9.8 "
-                f"needs (Fk - Fs) / (Fmax xk_dot) = {need:.2f} s/m, {need / 0.5:.1f}x the "
-                f"viscous ratio ((C.12), garbled in the extracted text, is not evaluated)"))
+    friction, friction_data = _friction_claims()
+    claims += friction
     fig = _fig_3_6(qs, curves, {m: np.stack([1e6 * np.asarray(a.muscle_volumes(
         jnp.array([q, q]))) for q in qs]) for m, a in arms.items()})
     data = {"wn_q0_rad_s": {m: v.tolist() for m, v in wn0.items()},
             "volume_q0_cm3": {m: v.tolist() for m, v in vol0.items()},
             "bandwidth_75cm3_hz": f75, "barrier_height": {"10": h10, "20": h20},
-            "c13_viscous": c13, "c13_slope_needed_s_per_m": need}
+            **friction_data}
     return ExperimentOutput(claims, [fig], data)
 
 
