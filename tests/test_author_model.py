@@ -153,15 +153,19 @@ def test_per_joint_pressure_table_over_the_robots(tmp_path):
 
 def test_floor_height_is_a_throw_option():
     """``artmuscle task throw --floor-m H``: the release floor H m below the shoulder (the
-    author's code: 1.5 m; our default 1.0 m [choice]); other tasks refuse the flag."""
+    author's code: 1.5 m, the default on author_code_2dof; 1.0 m [choice] on the other
+    robots); other tasks refuse the flag."""
     from typer.testing import CliRunner
 
     from artmuscle.cli import app
     from artmuscle.cli.task import _build_task
 
     t = _build_task("throw", "author_code_2dof", "co-contraction", "4,4", None, 0.2, 0.02, 0,
-                    floor_m=1.5)
-    assert t.shoulder_height_m == 1.5
+                    floor_m=1.2)
+    assert t.shoulder_height_m == 1.2
+    # the per-robot defaults: the author's 1.5 m floor on his model, 1.0 m [choice] elsewhere
+    assert _build_task("throw", "author_code_2dof", "co-contraction", "4,4", None, 0.2, 0.02,
+                       0).shoulder_height_m == 1.5
     assert _build_task("throw", "thesis_arm_2dof", "independent", None, None, 0.2, 0.02,
                        0).shoulder_height_m == 1.0
     runner = CliRunner()

@@ -132,7 +132,7 @@ def task(
                                               "joint-limit barrier (thesis Fig 5.14)."),
     floor_m: float = typer.Option(None, "--floor-m",
                                   help=f"{_takers('--floor-m')} only: release floor, m below "
-                                       "the shoulder (default 1.0; the author's code: 1.5)."),
+                                       "the shoulder (default: 1.0; author_code_2dof 1.5)."),
     out: Path = typer.Option(None, "--out", help="Output directory (default out/<task>)."),
     log: Path = typer.Option(None, "--log", help="Also write the trajectory as a log here: "
                                                  "CSV, or ROS 2 JointState topics (.mcap)."),

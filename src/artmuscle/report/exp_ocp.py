@@ -384,8 +384,8 @@ def _author_throw(b: Budget) -> dict:
 
     arm = _arm("author_code_2dof")
     out = solve_task(tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
-                                 horizon_s=b.throw_horizon_s, dt_s=b.dt_s,
-                                 shoulder_height_m=1.5), max_iter=b.max_iter)
+                                 horizon_s=b.throw_horizon_s, dt_s=b.dt_s),
+                         max_iter=b.max_iter)  # the robot's default floor: 1.5 m
     x_end = out.solution.xs[-1]
     q_end, dq_end = x_end[:2], x_end[2:4]
     p = np.asarray(arm.ee_position(q_end))
@@ -394,7 +394,9 @@ def _author_throw(b: Budget) -> dict:
             "distance_floor_1m_m": float(ThrowDistance(arm, 1.0)(x_end)),
             "release_speed_m_s": float(np.linalg.norm(np.asarray(arm.ee_velocity(q_end,
                                                                                   dq_end)))),
-            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), 1.5 + float(p[2]), g),
+            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), out.task.shoulder_height_m
+                                                 + float(p[2]), g),
+            "floor_m": out.task.shoulder_height_m,
             "violation_deg": math.degrees(out.state_limit_violation_rad()),
             **_solver_data(out)}
 

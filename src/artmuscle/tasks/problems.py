@@ -378,11 +378,18 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
                     pressure_sum_bar: ArrayLike | None = None, joint: str = "elbow",
                     horizon_s: float = 1.0, dt_s: float = 0.01, seed: int = 0,
                     load_kg: float = 0.0, speed_weight: float = 1.0,
-                    effort_weight: float = 0.01) -> Task:
+                    effort_weight: float = 0.01, state_limits: bool = False,
+                    barrier_lambda: float = 10.0, barrier_weight: float = 1e-3) -> Task:
     """Task 2 (thesis eq. 5.4): maximise ``dq_joint(T)^2`` with ``Cr = Qu int |u|^2``.
 
     The default guess flexes first and then extends, so the optimum found is the thesis's
     extension whip (negative elbow speed, about -15 rad/s on the robot).
+
+    ``state_limits=False`` by default: thesis section 5.3.2.1 says this problem was solved
+    without the state constraints ("the constraints on the state vector are not considered
+    in the optimal control problem formulation"; they came in the later tasks).
+    ``state_limits=True`` adds the eq. 4.11 barrier on the arm's own joint limits (rad) to the
+    running cost, as :func:`kick` does (weight ``barrier_weight``, ``lambda`` in 1/rad).
     """
     if joint not in arm.joint_names:
         raise InputError(f"--joint must be one of {', '.join(arm.joint_names)}; got {joint!r}")
@@ -390,7 +397,10 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
     arm, imap, plant, n_steps, x0, u_rest = _setup(arm, case, pressure_sum_bar, load_kg,
                                                    horizon_s, dt_s)
     nu = imap_nu(arm, imap)
-    running = WeightedSum({"effort": (effort_weight, _effort(nu, 1.0, u_rest))})
+    terms = {"effort": (effort_weight, _effort(nu, 1.0, u_rest))}
+    if state_limits:
+        terms["joint_limits"] = (barrier_weight, _limits_barrier(arm, None, barrier_lambda))
+    running = WeightedSum(terms)
     terminal = WeightedSum({"joint_speed": (
         -speed_weight, FunctionCost(JointVelocitySquared(arm.n_joints + j)))}, terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
@@ -417,10 +427,23 @@ def max_ee_speed(arm: Arm, case: Case = "independent", *,
     return Task(name="max-ee-speed", case=case, ocp=ocp, plant=plant, us0=us0)
 
 
+#: Per-robot default of the throw's release floor (shoulder height above the floor, m):
+#: the thesis author's code puts the floor 1.5 m below the shoulder (MODEL.md section 9), so
+#: his model throws over it; every other robot keeps 1.0 m ([choice], MODEL.md section 6).
+RELEASE_FLOOR_M: dict[str, float] = {"author_code_2dof": 1.5}
+DEFAULT_RELEASE_FLOOR_M = 1.0
+
+
+def release_floor_m(arm: Arm) -> float:
+    """The throw's default shoulder height above the floor for ``arm``, m
+    (:data:`RELEASE_FLOOR_M` by robot name, else :data:`DEFAULT_RELEASE_FLOOR_M`)."""
+    return RELEASE_FLOOR_M.get(arm.name, DEFAULT_RELEASE_FLOOR_M)
+
+
 def throw(arm: Arm, case: Case = "independent", *,
           pressure_sum_bar: ArrayLike | None = (4.0, 4.0), horizon_s: float = 4.0,
           dt_s: float = 0.01, seed: int = 0, load_kg: float = 0.0,
-          shoulder_height_m: float = 1.0, state_limits: bool = True,
+          shoulder_height_m: float | None = None, state_limits: bool = True,
           limits_rad: tuple[float, float] | None = THROW_LIMITS_RAD, barrier_lambda: float = 10.0,
           barrier_weight: float = 1e-3, distance_weight: float = 1.0,
           effort_weight: float = 0.01) -> Task:
@@ -429,8 +452,11 @@ def throw(arm: Arm, case: Case = "independent", *,
     ``Cf = -d``, ``Cr = Qu int |u|^2 (+ the eq. 4.11 barrier on the joint limits)``, T = 4 s,
     ball released at T (see :class:`ThrowDistance`), joint limits [-28.5, 114.6] deg. Thesis:
     sums 4 and 4 bar, 3 m predicted (2.3 m measured on the robot, open loop); the optimum
-    takes a few swings before release.
+    takes a few swings before release. ``shoulder_height_m`` None: the robot's default
+    (:func:`release_floor_m`: 1.5 m for ``author_code_2dof``, 1.0 m otherwise).
     """
+    if shoulder_height_m is None:
+        shoulder_height_m = release_floor_m(arm)
     check_range("shoulder_height_m", shoulder_height_m, 0.0, 10.0, low_open=True, unit="m")
     arm, imap, plant, n_steps, x0, u_rest = _setup(arm, case, pressure_sum_bar, load_kg,
                                                    horizon_s, dt_s)
