@@ -205,48 +205,79 @@ def _with_rest_contractions(arm, eps0: float):
                        (full, full))
 
 
+#: Iteration budget of the elbow re-solve with the joint-limit barrier, both modes: it
+#: converges in about 75 iterations (measured on author_code_2dof); a new problem structure
+#: anyway, so a larger budget costs solve time only.
+LIMITED_MAX_ITER = 100
+
+
+def _elbow_why(dq: dict, au, limited, dq_sym: float, f2_n: float) -> str:
+    """The reason of the elbow-speed rows, from this experiment's numbers."""
+    rerun = (f"Re-solved with the thesis's rest contractions (0.1 for both muscles): "
+             f"{dq_sym:+.2f} rad/s, so they do not explain the gap")
+    if dq["author_code_2dof"] >= 0:
+        return (f"the author's model builds the antagonist at eps_max, so the elbow extensor "
+                f"pulls {f2_n:.0f} N at 5 bar with the elbow 0.2 rad extended: the optimum "
+                f"flexes. {rerun}")
+    q_el = np.asarray(au.solution.xs[:, 1])
+    q_lim = np.asarray(limited.solution.xs[:, 1])
+    return (f"the joint range: thesis 5.3.2.1 solved this task without state constraints, and "
+            f"so do we; the author's model's optimum winds the elbow up to {q_el.max():.2f} "
+            f"rad, {au.state_limit_violation_rad():.2f} rad past its {au.limits_rad()[1, 1]:.2f} "
+            f"rad limit, then whips back ({int(au.solution.iterations)} iterations). Re-solved "
+            f"with the eq. 4.11 barrier on the joint limits (lambda = 10): "
+            f"{float(limited.solution.xs[-1, 3]):+.2f} rad/s, the elbow inside "
+            f"[{q_lim.min():.2f}, {q_lim.max():.2f}] rad (violation "
+            f"{limited.state_limit_violation_rad():.3f} rad, {int(limited.solution.iterations)} "
+            f"iterations, converged: {bool(limited.solution.converged)}): a flexion, not the "
+            f"whip. The thesis's -15 rad/s lies between the two, its elbow inside about "
+            f"[-1, 2] rad (Fig. 5.8 axes) without a barrier. {rerun}")
+
+
 def max_elbow_speed(quick: bool) -> ExperimentOutput:
-    """Task 2: maximise the elbow speed at T = 1 s (Case II), on both 2-DoF robots; the
-    author's model re-solved with the thesis's rest contractions (0.1 for both muscles)."""
+    """Task 2: maximise the elbow speed at T = 1 s (Case II), on both 2-DoF robots, without
+    state constraints as in thesis 5.3.2.1; the author's model re-solved with the eq. 4.11
+    joint-limit barrier and with the thesis's rest contractions (0.1 for both muscles)."""
     from artmuscle import tasks
     from artmuscle.model import joint as joint_mod
     from artmuscle.tasks.run import solve_task
 
     b = budget(quick)
 
-    def solve(arm):
+    def solve(arm, state_limits: bool = False):
         return solve_task(tasks.max_joint_speed(arm, "independent", horizon_s=1.0,
-                                                dt_s=b.speed_dt_s), max_iter=b.max_iter)
+                                                dt_s=b.speed_dt_s, state_limits=state_limits),
+                          max_iter=LIMITED_MAX_ITER if state_limits else b.max_iter)
 
     outs = {m: solve(_arm(m)) for m in MODELS}
     dq = {m: float(o.solution.xs[-1, 3]) for m, o in outs.items()}
     author = _arm("author_code_2dof")
+    limited = solve(author, state_limits=True)
+    dq_lim = float(limited.solution.xs[-1, 3])
     sym = solve(_with_rest_contractions(author, 0.1))
     dq_sym = float(sym.solution.xs[-1, 3])
     _, f2 = joint_mod.muscle_forces(np.array([0.0, -0.2]), 5e5, 5e5, author.joints)
-    au = outs["author_code_2dof"]
-    rerun = (f"Re-solved with the thesis's rest contractions (0.1 for both muscles): "
-             f"{dq_sym:+.2f} rad/s")
-    why = (f"the size is not reproduced: the author's model's optimum swings "
-           f"{au.state_limit_violation_rad():.2f} rad past the joint limits (this task has no "
-           f"limit barrier; {int(au.solution.iterations)} iterations, converged: "
-           f"{bool(au.solution.converged)}). {rerun}, so the rest contractions do not explain "
-           f"the gap" if dq["author_code_2dof"] < 0 else
-           f"the author's model builds the antagonist at eps_max, so the elbow extensor pulls "
-           f"{float(f2[1]):.0f} N at 5 bar with the elbow 0.2 rad extended: no muscle drives an "
-           f"extension whip past the hanging pose and the optimum flexes. {rerun}")
+    why = _elbow_why(dq, outs["author_code_2dof"], limited, dq_sym, float(f2[1]))
     claims = [
-        models_claim("elbow speed at T = 1 s, Case II", -15.0, dq, "rad/s", "Fig. 5.8",
-                     why_not=why, extra=f"author_code_2dof with eps0 = 0.1 / 0.1: "
-                                        f"{dq_sym:+.2f} rad/s"),
+        models_claim("elbow speed at T = 1 s, Case II, no state constraints (thesis 5.3.2.1)",
+                     -15.0, dq, "rad/s", "Fig. 5.8", why_not=why,
+                     extra=f"author_code_2dof with the joint-limit barrier: {dq_lim:+.2f} "
+                           f"rad/s; with eps0 = 0.1 / 0.1: {dq_sym:+.2f} rad/s"),
         statement_claim("the optimum is an extension whip (negative elbow speed at T)",
                         "about -15 rad/s, i.e. extension (Fig. 5.8)",
-                        "; ".join(f"{m}: {v:+.2f} rad/s" for m, v in dq.items()),
+                        "; ".join(f"{m}: {v:+.2f} rad/s" for m, v in dq.items())
+                        + f"; author_code_2dof with the joint-limit barrier: {dq_lim:+.2f} rad/s",
                         dq["author_code_2dof"] < 0, why_not=why),
     ]
     figs = [_task_figure("max_elbow_speed", "Maximum elbow speed at T = 1 s, Case II, "
                          "thesis_arm_2dof (Fig. 5.8).", outs["thesis_arm_2dof"])]
     data = {"elbow_speed_rad_s": dq, "author_eps0_0p1_elbow_speed_rad_s": dq_sym,
+            "author_limited_elbow_speed_rad_s": dq_lim,
+            "author_elbow_range_rad": [float(np.min(outs["author_code_2dof"].solution.xs[:, 1])),
+                                       float(np.max(outs["author_code_2dof"].solution.xs[:, 1]))],
+            "author_limited_elbow_range_rad": [float(np.min(limited.solution.xs[:, 1])),
+                                               float(np.max(limited.solution.xs[:, 1]))],
+            "author_limited": _solver_data(limited),
             **{m: _solver_data(o) for m, o in outs.items()}}
     return ExperimentOutput(claims, figs, data)
 
@@ -264,11 +295,17 @@ def _hand_speeds(arm, b: Budget) -> tuple:
     return c1, _case2(arm, b)
 
 
-def _case2(arm, b: Budget):
+#: Effort-weight factor of the re-run that tests "unstated cost weights" as a cause.
+EFFORT_FACTOR = 30.0
+
+
+def _case2(arm, b: Budget, effort_factor: float = 1.0):
     from artmuscle import tasks
     from artmuscle.tasks.run import solve_task
 
-    return solve_task(tasks.max_ee_speed(arm, "independent", dt_s=b.speed_dt_s),
+    default = tasks.max_ee_speed.__kwdefaults__["effort_weight"]
+    return solve_task(tasks.max_ee_speed(arm, "independent", dt_s=b.speed_dt_s,
+                                         effort_weight=default * effort_factor),
                       max_iter=b.max_iter)
 
 
@@ -287,6 +324,7 @@ def _reruns(b: Budget) -> dict:
                   b)
     return {"thesis_fv_over_3p5": float(_case2(slow, b).ee_speed_m_s[-1]),
             "author_4bar_all": float(four.ee_speed_m_s[-1]),
+            "author_effort_x30": float(_case2(author, b, EFFORT_FACTOR).ee_speed_m_s[-1]),
             "author_4bar_all_stiffness_nm_rad": np.asarray(four.stiffness.full).mean(
                 axis=0).tolist()}
 
@@ -332,6 +370,14 @@ def max_hand_speed(quick: bool) -> ExperimentOutput:
                            f"{re['author_4bar_all']:.2f} m/s; thesis_arm_2dof with fv / "
                            f"{AUTHOR_VOLUME_RATIO:g}: {re['thesis_fv_over_3p5']:.2f} m/s"),
         models_claim("Case II / Case I hand speed", 4.1 / 3.8, r, "", "Fig. 5.12", why_not=why2),
+        bound_claim(f"Case II hand speed with {EFFORT_FACTOR:g}x the effort weight "
+                    f"(author_code_2dof): change", "the thesis does not state its weights Qf, "
+                    "Qu (eq. 5.5): are they a cause of the speed gap?",
+                    100 * abs(re["author_effort_x30"] / v2["author_code_2dof"] - 1), "%",
+                    lower=0.0, upper=5.0,
+                    text=f"{v2['author_code_2dof']:.2f} -> {re['author_effort_x30']:.2f} m/s",
+                    why_not="the effort weight moves the optimum: the unstated weights are "
+                            "a cause of the gap"),
         statement_claim("Case II faster than Case I", "3.8 -> 4.1 m/s (+8 %, Fig. 5.12)",
                         "; ".join(f"{m}: {v1[m]:.2f} -> {v2[m]:.2f} m/s" for m in MODELS),
                         v2["author_code_2dof"] > v1["author_code_2dof"],
