@@ -200,7 +200,7 @@ def _with_rest_contractions(arm, eps0: float):
     import equinox as eqx
     import jax.numpy as jnp
 
-    full = jnp.full(arm.n_joints, eps0)
+    full = jnp.full(arm.n_joints, eps0, dtype=float)  # not weakly typed: the same program
     return eqx.tree_at(lambda a: (a.joints.eps0_agonist, a.joints.eps0_antagonist), arm,
                        (full, full))
 
@@ -309,19 +309,40 @@ def _case2(arm, b: Budget, effort_factor: float = 1.0):
                       max_iter=b.max_iter)
 
 
-def _reruns(b: Budget) -> dict:
+def _with_bounds_of(task, bounded_arm):
+    """``task`` (a max-hand-speed task) with the control box and the initial guess of the same
+    task built on ``bounded_arm`` (the same arm with other per-muscle bounds): the bounds enter
+    the problem only through the box and the guess, and the arm's static fields stay those of
+    ``task``, so the solve reuses ``task``'s compiled program."""
+    import equinox as eqx
+
+    from artmuscle import tasks
+
+    other = tasks.max_ee_speed(bounded_arm, task.case, dt_s=task.ocp.dt_s)
+    return eqx.tree_at(lambda t: (t.ocp.u_lower, t.ocp.u_upper, t.us0), task,
+                       (other.ocp.u_lower, other.ocp.u_upper, other.us0))
+
+
+def _reruns(b: Budget, author_case2) -> dict:
     """Case II hand speeds (m/s) of the re-runs that test the explanations of the gap, and
-    the mean stiffness (N m/rad, per joint) of the author's model bounded to 4 bar."""
+    the mean stiffness (N m/rad, per joint) of the author's model bounded to 4 bar.
+
+    Each re-run changes array leaves only (the valves' ``flow_scale``, the control box, the
+    effort weight), so it reuses the compiled program of its robot's Case II solve."""
     import dataclasses
 
     import equinox as eqx
+    import jax.numpy as jnp
+
+    from artmuscle.tasks.run import solve_task
 
     thesis, author = _arm("thesis_arm_2dof"), _arm("author_code_2dof")
-    slow_valve = dataclasses.replace(
-        thesis.valve, flow_constant_cm3_s=thesis.valve.flow_constant_cm3_s / AUTHOR_VOLUME_RATIO)
-    slow = eqx.tree_at(lambda a: a.valve, thesis, slow_valve)
-    four = _case2(dataclasses.replace(author, muscle_pressure_max_pa=(4e5,) * author.n_muscles),
-                  b)
+    # fv / 3.5 as the valves' flow_scale leaf (weakly typed, as its converter makes the
+    # default 1.0), not as the static flow_constant_cm3_s: the thesis arm's Case II program
+    slow = eqx.tree_at(lambda a: a.valve.flow_scale, thesis,
+                       jnp.asarray(1.0 / AUTHOR_VOLUME_RATIO))
+    four_arm = dataclasses.replace(author, muscle_pressure_max_pa=(4e5,) * author.n_muscles)
+    four = solve_task(_with_bounds_of(author_case2.task, four_arm), max_iter=b.max_iter)
     return {"thesis_fv_over_3p5": float(_case2(slow, b).ee_speed_m_s[-1]),
             "author_4bar_all": float(four.ee_speed_m_s[-1]),
             "author_effort_x30": float(_case2(author, b, EFFORT_FACTOR).ee_speed_m_s[-1]),
@@ -348,7 +369,7 @@ def max_hand_speed(quick: bool) -> ExperimentOutput:
     v2 = {m: float(r[1].ee_speed_m_s[-1]) for m, r in runs.items()}
     viol = {m: (r[0].state_limit_violation_rad(), r[1].state_limit_violation_rad())
             for m, r in runs.items()}
-    re = _reruns(b)
+    re = _reruns(b, runs["author_code_2dof"][1])
     a_viol = viol["author_code_2dof"]
     why_fast = (f"thesis_arm_2dof's muscles and valves (eq. 3.5: wn 10.5 / 26 rad/s at q = 0, "
                 f"against 2.7-13 rad/s for the author's law) make it faster; on it valves 3.5x "

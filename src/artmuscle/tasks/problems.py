@@ -388,8 +388,10 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
     ``state_limits=False`` by default: thesis section 5.3.2.1 says this problem was solved
     without the state constraints ("the constraints on the state vector are not considered
     in the optimal control problem formulation"; they came in the later tasks).
-    ``state_limits=True`` adds the eq. 4.11 barrier on the arm's own joint limits (rad) to the
-    running cost, as :func:`kick` does (weight ``barrier_weight``, ``lambda`` in 1/rad).
+    ``state_limits=True`` weights the eq. 4.11 barrier on the arm's own joint limits (rad) in
+    the running cost by ``barrier_weight`` (``lambda`` in 1/rad), as :func:`kick` does; off,
+    the term stays in the cost with weight 0, so that both variants are one compiled solver
+    program (the weight is an array leaf; the list of terms is static).
     """
     if joint not in arm.joint_names:
         raise InputError(f"--joint must be one of {', '.join(arm.joint_names)}; got {joint!r}")
@@ -397,10 +399,10 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
     arm, imap, plant, n_steps, x0, u_rest = _setup(arm, case, pressure_sum_bar, load_kg,
                                                    horizon_s, dt_s)
     nu = imap_nu(arm, imap)
-    terms = {"effort": (effort_weight, _effort(nu, 1.0, u_rest))}
-    if state_limits:
-        terms["joint_limits"] = (barrier_weight, _limits_barrier(arm, None, barrier_lambda))
-    running = WeightedSum(terms)
+    running = WeightedSum({
+        "effort": (effort_weight, _effort(nu, 1.0, u_rest)),
+        "joint_limits": (barrier_weight if state_limits else 0.0,
+                         _limits_barrier(arm, None, barrier_lambda))})
     terminal = WeightedSum({"joint_speed": (
         -speed_weight, FunctionCost(JointVelocitySquared(arm.n_joints + j)))}, terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
