@@ -117,3 +117,54 @@ def test_speed_a_throw_needs():
     v = _speed_for_range(3.0, 1.0, 9.81)
     assert v == pytest.approx(4.606, abs=1e-3)
     assert v / 9.81 * math.sqrt(v * v + 2 * 9.81 * 1.0) == pytest.approx(3.0, rel=1e-9)
+
+
+def _program_key(tree):
+    """What an ``eqx.filter_jit`` compile depends on: the static part and the leaves' abstract
+    values (shape, dtype, weak type)."""
+    import equinox as eqx
+    import jax
+
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    return (str(jax.tree.structure(dynamic)), str(static),
+            [jax.typeof(x) for x in jax.tree.leaves(dynamic)])
+
+
+def test_reruns_share_their_solver_program():
+    """The report's re-runs change array leaves only, so each reuses the compiled solver of its
+    base solve (a second-order iLQR compile is about 25 s of CPU): the elbow task with and
+    without the joint-limit barrier, the throw without it, eps0 = 0.1, fv / 3.5, 4-bar box."""
+    import dataclasses
+
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from artmuscle import tasks
+    from artmuscle.config import load_robot
+    from artmuscle.report import exp_ocp
+
+    author, thesis = load_robot("author_code_2dof"), load_robot("thesis_arm_2dof")
+    short = {"horizon_s": 0.1, "dt_s": 0.02}
+    off = tasks.max_joint_speed(author, **short)
+    on = tasks.max_joint_speed(author, state_limits=True, **short)
+    eps = tasks.max_joint_speed(exp_ocp._with_rest_contractions(author, 0.1), **short)
+    assert _program_key(off.ocp) == _program_key(on.ocp) == _program_key(eps.ocp)
+    w_off, w_on = (float(t.ocp.running_cost.weights[t.ocp.running_cost.names.index(
+        "joint_limits")]) for t in (off, on))
+    assert w_off == 0.0 and w_on == pytest.approx(1e-3)
+    limited = tasks.throw(thesis, "co-contraction", **short)
+    free = exp_ocp.without_term(limited, "joint_limits")
+    assert _program_key(free.ocp) == _program_key(limited.ocp)
+    for cost in (free.ocp.running_cost, free.ocp.terminal_cost):
+        assert float(cost.weights[cost.names.index("joint_limits")]) == 0.0
+        assert float(cost.weights.sum()) != 0.0  # the other terms keep their weights
+    slow = eqx.tree_at(lambda a: a.valve.flow_scale, thesis, jnp.asarray(1 / 3.5))
+    assert _program_key(tasks.max_ee_speed(slow, **short).ocp) == _program_key(
+        tasks.max_ee_speed(thesis, **short).ocp)
+    case2 = tasks.max_ee_speed(author, **short)
+    four = exp_ocp._with_bounds_of(case2, dataclasses.replace(
+        author, muscle_pressure_max_pa=(4e5,) * author.n_muscles))
+    assert _program_key(four.ocp) == _program_key(case2.ocp)
+    assert float(four.ocp.u_upper.max()) == pytest.approx(4.0) and float(
+        case2.ocp.u_upper.max()) == pytest.approx(5.0)
+    assert float(four.us0.max()) <= 4.0

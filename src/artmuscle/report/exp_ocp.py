@@ -318,7 +318,8 @@ def _with_bounds_of(task, bounded_arm):
 
     from artmuscle import tasks
 
-    other = tasks.max_ee_speed(bounded_arm, task.case, dt_s=task.ocp.dt_s)
+    dt_s = float(task.ocp.dt_s)
+    other = tasks.max_ee_speed(bounded_arm, task.case, dt_s=dt_s, horizon_s=task.ocp.N * dt_s)
     return eqx.tree_at(lambda t: (t.ocp.u_lower, t.ocp.u_upper, t.us0), task,
                        (other.ocp.u_lower, other.ocp.u_upper, other.us0))
 
@@ -432,6 +433,21 @@ def max_hand_speed(quick: bool) -> ExperimentOutput:
 # ------------------------------------------------------------------ throw (5.14-5.15)
 
 
+def without_term(task, name: str):
+    """``task`` with the cost term ``name`` weighted 0 in its running and terminal costs: the
+    problem without that term (``tasks.throw(..., state_limits=False)`` for the joint-limit
+    barrier) as the same compiled program as ``task`` (weights are array leaves, the lists of
+    terms static)."""
+    import equinox as eqx
+
+    def zeroed(cost):
+        return cost.weights.at[cost.names.index(name)].set(0.0)
+
+    ocp = task.ocp
+    return eqx.tree_at(lambda t: (t.ocp.running_cost.weights, t.ocp.terminal_cost.weights),
+                       task, (zeroed(ocp.running_cost), zeroed(ocp.terminal_cost)))
+
+
 def _speed_for_range(range_m: float, height_m: float, g: float) -> float:
     """Smallest launch speed (m/s) whose best-angle ballistic range from ``height_m`` above
     the floor is ``range_m``: ``R = v/g sqrt(v^2 + 2 g h)`` solved for v by bisection."""
@@ -506,12 +522,10 @@ def throw(quick: bool) -> ExperimentOutput:
 
     b = budget(quick)
     arm = _arm()
-    outs = {}
-    for limits in (True, False):
-        t = tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
-                        horizon_s=b.throw_horizon_s, dt_s=b.dt_s, state_limits=limits)
-        outs[limits] = solve_task(t, max_iter=b.max_iter)
-    lim, free = outs[True], outs[False]
+    limited = tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
+                          horizon_s=b.throw_horizon_s, dt_s=b.dt_s)
+    lim = solve_task(limited, max_iter=b.max_iter)
+    free = solve_task(without_term(limited, "joint_limits"), max_iter=b.max_iter)
     d_lim = tasks.throw_distance(lim.task, lim.solution.xs[-1])
     d_free = tasks.throw_distance(free.task, free.solution.xs[-1])
     v_lim, v_free = lim.state_limit_violation_rad(), free.state_limit_violation_rad()
