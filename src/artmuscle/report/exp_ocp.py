@@ -205,13 +205,33 @@ def _with_rest_contractions(arm, eps0: float):
                        (full, full))
 
 
-#: Iteration budget of the elbow re-solve with the joint-limit barrier, both modes: it
-#: converges in about 75 iterations (measured on author_code_2dof); a new problem structure
-#: anyway, so a larger budget costs solve time only.
-LIMITED_MAX_ITER = 100
+#: Rounds of the elbow re-solve with the joint-limit barrier: each round restarts iLQR from the
+#: last round's controls with the mode's ``max_iter`` (the history length is static, so a
+#: larger budget would be a second compiled program); it converges in about 75 iterations
+#: (measured on author_code_2dof), 3 rounds in quick mode.
+LIMITED_ROUNDS = 4
 
 
-def _elbow_why(dq: dict, au, limited, dq_sym: float, f2_n: float) -> str:
+def _solve_in_rounds(task, max_iter: int, rounds: int):
+    """``solve_task`` restarted from its own controls until it converges or ``rounds`` end:
+    one compiled program for any total budget. Returns the outcome and the total iterations."""
+    import equinox as eqx
+
+    from artmuscle.tasks.run import solve_task
+
+    out = solve_task(task, max_iter=max_iter)
+    total = int(out.solution.iterations)
+    for _ in range(rounds - 1):
+        if bool(out.solution.converged):
+            break
+        task = eqx.tree_at(lambda t: t.us0, task, out.solution.us)
+        out = solve_task(task, max_iter=max_iter)
+        total += int(out.solution.iterations)
+    return out, total
+
+
+def _elbow_why(dq: dict, au, limited, limited_iterations: int, dq_sym: float,
+               f2_n: float) -> str:
     """The reason of the elbow-speed rows, from this experiment's numbers."""
     rerun = (f"Re-solved with the thesis's rest contractions (0.1 for both muscles): "
              f"{dq_sym:+.2f} rad/s, so they do not explain the gap")
@@ -228,8 +248,8 @@ def _elbow_why(dq: dict, au, limited, dq_sym: float, f2_n: float) -> str:
             f"with the eq. 4.11 barrier on the joint limits (lambda = 10): "
             f"{float(limited.solution.xs[-1, 3]):+.2f} rad/s, the elbow inside "
             f"[{q_lim.min():.2f}, {q_lim.max():.2f}] rad (violation "
-            f"{limited.state_limit_violation_rad():.3f} rad, {int(limited.solution.iterations)} "
-            f"iterations, converged: {bool(limited.solution.converged)}): a flexion, not the "
+            f"{limited.state_limit_violation_rad():.3f} rad, {limited_iterations} iterations, "
+            f"converged: {bool(limited.solution.converged)}): a flexion, not the "
             f"whip. The thesis's -15 rad/s lies between the two, its elbow inside about "
             f"[-1, 2] rad (Fig. 5.8 axes) without a barrier. {rerun}")
 
@@ -244,20 +264,24 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
 
     b = budget(quick)
 
-    def solve(arm, state_limits: bool = False):
-        return solve_task(tasks.max_joint_speed(arm, "independent", horizon_s=1.0,
-                                                dt_s=b.speed_dt_s, state_limits=state_limits),
-                          max_iter=LIMITED_MAX_ITER if state_limits else b.max_iter)
+    def task(arm, state_limits: bool = False):
+        return tasks.max_joint_speed(arm, "independent", horizon_s=1.0, dt_s=b.speed_dt_s,
+                                     state_limits=state_limits)
+
+    def solve(arm):
+        return solve_task(task(arm), max_iter=b.max_iter)
 
     outs = {m: solve(_arm(m)) for m in MODELS}
     dq = {m: float(o.solution.xs[-1, 3]) for m, o in outs.items()}
     author = _arm("author_code_2dof")
-    limited = solve(author, state_limits=True)
+    limited, limited_iterations = _solve_in_rounds(task(author, state_limits=True), b.max_iter,
+                                                   LIMITED_ROUNDS)
     dq_lim = float(limited.solution.xs[-1, 3])
     sym = solve(_with_rest_contractions(author, 0.1))
     dq_sym = float(sym.solution.xs[-1, 3])
     _, f2 = joint_mod.muscle_forces(np.array([0.0, -0.2]), 5e5, 5e5, author.joints)
-    why = _elbow_why(dq, outs["author_code_2dof"], limited, dq_sym, float(f2[1]))
+    why = _elbow_why(dq, outs["author_code_2dof"], limited, limited_iterations, dq_sym,
+                     float(f2[1]))
     claims = [
         models_claim("elbow speed at T = 1 s, Case II, no state constraints (thesis 5.3.2.1)",
                      -15.0, dq, "rad/s", "Fig. 5.8", why_not=why,
@@ -277,7 +301,7 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
                                        float(np.max(outs["author_code_2dof"].solution.xs[:, 1]))],
             "author_limited_elbow_range_rad": [float(np.min(limited.solution.xs[:, 1])),
                                                float(np.max(limited.solution.xs[:, 1]))],
-            "author_limited": _solver_data(limited),
+            "author_limited": {**_solver_data(limited), "iterations": limited_iterations},
             **{m: _solver_data(o) for m, o in outs.items()}}
     return ExperimentOutput(claims, figs, data)
 

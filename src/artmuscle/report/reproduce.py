@@ -22,6 +22,21 @@ from artmuscle.report.render import write_report
 Progress = Callable[[str, Experiment, ExperimentResult | None], None]
 
 
+#: Memory mappings of the process above which :func:`reproduce` clears JAX's caches between
+#: experiments (Linux's limit, vm.max_map_count, is 65530 by default).
+MAX_MAPPINGS = 20000
+
+
+def memory_mappings() -> int:
+    """Memory mappings this process holds (``/proc/self/maps``); where that file does not
+    exist, :data:`MAX_MAPPINGS` + 1 (clear after every experiment)."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:
+        return MAX_MAPPINGS + 1
+
+
 def reproduce(out_dir: Path, *, quick: bool = False, only: list[str] | None = None,
               cache_dir: Path | None = None, use_cache: bool = True,
               progress: Progress | None = None) -> dict:
@@ -53,10 +68,13 @@ def reproduce(out_dir: Path, *, quick: bool = False, only: list[str] | None = No
             progress("start", exp, None)
         res = run_experiment(exp, quick, cache)
         results.append(res)
-        # Release this experiment's compiled programs: every CPU executable holds memory
-        # mappings, and a full report in one process would otherwise pass Linux's
-        # vm.max_map_count (65530), at which XLA aborts.
-        jax.clear_caches()
+        # Release the compiled programs once they hold many memory mappings: every CPU
+        # executable holds some, and a full report in one process would otherwise pass
+        # Linux's vm.max_map_count (65530), at which XLA aborts. Below that, the programs
+        # stay: a later experiment that solves the same problem structure (the same robot's
+        # rest state, guesses and metrics, the MPC's plan) neither retraces nor reloads it.
+        if memory_mappings() > MAX_MAPPINGS:
+            jax.clear_caches()
         if progress is not None:
             progress("done", exp, res)
     total = time.perf_counter() - t0
