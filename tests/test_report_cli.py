@@ -212,7 +212,18 @@ def test_quick_numbers_of_the_thesis_rows(quick_run):
     assert elbow["elbow_speed_rad_s"]["author_code_2dof"] == pytest.approx(-29.5, abs=3.0)
     assert elbow["author_code_2dof"]["state_limit_violation_rad"] == pytest.approx(1.53, abs=0.2)
     assert elbow["author_eps0_0p1_elbow_speed_rad_s"] == pytest.approx(-25.3, abs=2.0)
+    # the whip winds the elbow up to 3.54 rad (limit 2.0); inside the limits (the eq. 4.11
+    # barrier) the optimum is a +9.74 rad/s flexion, converged in about 75 iterations
+    assert elbow["author_elbow_range_rad"][1] == pytest.approx(3.54, abs=0.2)
+    assert elbow["author_limited_elbow_speed_rad_s"] == pytest.approx(9.74, abs=1.0)
+    assert elbow["author_limited"]["state_limit_violation_rad"] < 0.02
+    assert elbow["author_limited_elbow_range_rad"][1] < 2.0
+    # 30x the effort weight: the Case II hand speed of the author's model moves by little
+    x30 = hand["reruns_case2_m_s"]["author_effort_x30"]
+    assert x30 == pytest.approx(5.02, abs=0.2)  # measured 0.4 % below the default weight's
+    assert abs(x30 / hand["case2_m_s"]["author_code_2dof"] - 1) < 0.05
     throw = data["throw"]["author_code_2dof"]
+    assert throw["floor_m"] == 1.5  # the robot's default floor, not an argument
     assert throw["distance_m"] == pytest.approx(1.89, abs=0.15)
     assert throw["speed_for_3m_m_s"] == pytest.approx(4.29, abs=0.1)
     ceiling = data["reach"]["stiffness_ceiling_nm_rad"]
