@@ -141,13 +141,13 @@ def test_reruns_share_their_solver_program():
 
     from artmuscle import tasks
     from artmuscle.config import load_robot
-    from artmuscle.report import exp_ocp
+    from artmuscle.report import exp_ocp, exp_speed
 
     author, thesis = load_robot("author_code_2dof"), load_robot("thesis_arm_2dof")
     short = {"horizon_s": 0.1, "dt_s": 0.02}
     off = tasks.max_joint_speed(author, **short)
     on = tasks.max_joint_speed(author, state_limits=True, **short)
-    eps = tasks.max_joint_speed(exp_ocp._with_rest_contractions(author, 0.1), **short)
+    eps = tasks.max_joint_speed(exp_speed._with_rest_contractions(author, 0.1), **short)
     assert _program_key(off.ocp) == _program_key(on.ocp) == _program_key(eps.ocp)
     w_off, w_on = (float(t.ocp.running_cost.weights[t.ocp.running_cost.names.index(
         "joint_limits")]) for t in (off, on))
@@ -162,7 +162,7 @@ def test_reruns_share_their_solver_program():
     assert _program_key(tasks.max_ee_speed(slow, **short).ocp) == _program_key(
         tasks.max_ee_speed(thesis, **short).ocp)
     case2 = tasks.max_ee_speed(author, **short)
-    four = exp_ocp._with_bounds_of(case2, dataclasses.replace(
+    four = exp_speed._with_bounds_of(case2, dataclasses.replace(
         author, muscle_pressure_max_pa=(4e5,) * author.n_muscles))
     assert _program_key(four.ocp) == _program_key(case2.ocp)
     assert float(four.ocp.u_upper.max()) == pytest.approx(4.0) and float(
