@@ -213,7 +213,7 @@ def test_quick_numbers_of_the_thesis_rows(quick_run):
     assert elbow["author_code_2dof"]["state_limit_violation_rad"] == pytest.approx(1.53, abs=0.2)
     assert elbow["author_eps0_0p1_elbow_speed_rad_s"] == pytest.approx(-25.3, abs=2.0)
     # the whip winds the elbow up to 3.54 rad (limit 2.0); inside the limits (the eq. 4.11
-    # barrier) the optimum is a +9.74 rad/s flexion, converged in about 75 iterations
+    # barrier) the optimum is a +9.74 rad/s flexion, converged in about 70 iterations
     assert elbow["author_elbow_range_rad"][1] == pytest.approx(3.54, abs=0.2)
     assert elbow["author_limited_elbow_speed_rad_s"] == pytest.approx(9.74, abs=1.0)
     assert elbow["author_limited"]["state_limit_violation_rad"] < 0.02
