@@ -1,9 +1,10 @@
 """``artmuscle reproduce --quick``: the CI run of the reproduction report, checked end to end,
 and the report rendered in a real (headless Chromium) browser.
 
-The quick run is the heaviest test of the suite (16 min cold on the loaded 2-core machine, 7
-of them the 7-DoF arm; one iLQR compile per problem structure and robot); it runs once per
-session into a fresh folder (its own results cache) and every check below reads that run.
+The quick run is the heaviest test of the suite (about 600 s of CPU time cold, 179 of them the
+7-DoF arm; one iLQR compile per problem structure and robot, the re-runs sharing their base
+solve's); it runs once per session into a fresh folder (its own results cache) and every check
+below reads that run.
 """
 
 from __future__ import annotations
