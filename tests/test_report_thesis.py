@@ -55,20 +55,29 @@ def test_fig_3_6_barrier_and_dry_friction_rows():
     assert d["barrier_height"]["10"] == pytest.approx(math.exp(10.0))
     assert d["barrier_height"]["20"] == pytest.approx(math.exp(20.0))
     assert d["c13_viscous"] == pytest.approx(1.226, abs=1e-3)
+    assert d["c13_viscous_load"] == pytest.approx(2.4525, abs=1e-3)
     assert d["c13_slope_needed_s_per_m"] == pytest.approx(4.0, abs=0.01)
+    assert d["c13_slope_needed_load_s_per_m"] == pytest.approx(2.0, abs=0.01)
+    assert d["c12_viscous"] == pytest.approx(363.3, abs=0.1)
+    assert _by_claim(out, "(C.12) as reconstructed").agrees
     verdicts = {c.claim: c.agrees for c in out.claims}
     assert all(v for k, v in verdicts.items() if k.startswith("wn at q = 0"))
     assert not _by_claim(out, "lambda = 10").agrees
     assert _by_claim(out, "lambda = 20").agrees
-    c13 = _by_claim(out, "(C.13)")
-    assert not c13.agrees and "4.00 s/m" in c13.why_not
+    c13 = _by_claim(out, "(C.13) at")
+    assert not c13.agrees and "4.00 s/m" in c13.why_not and "2.00 s/m" in c13.why_not
+    assert "not in the text" in c13.why_not
 
 
 def test_dry_friction_bound_formula():
-    # (C.13) is linear in the friction slope and in rm, and inverse in xmax
-    assert exp_model.dry_friction_bound(4.0) == pytest.approx(9.81, abs=1e-9)
-    assert exp_model.dry_friction_bound(1.0, mass_ratio=0.1, xmax_m=0.05) == pytest.approx(
-        4 * exp_model.dry_friction_bound(1.0))
+    # (C.13), the limit of (C.12): linear in the friction slope and in r, inverse in xmax
+    assert exp_model.dry_friction_bound(4.0, 0.05) == pytest.approx(9.81, abs=1e-9)
+    assert exp_model.dry_friction_bound(1.0, 0.1, xmax_m=0.05) == pytest.approx(
+        4 * exp_model.dry_friction_bound(1.0, 0.05))
+    # (C.12) grows with the static friction and as the target nears xmax
+    base = exp_model.dry_friction_bound(1.0, 0.1, 0.05, 0.0, 0.07)
+    assert exp_model.dry_friction_bound(1.0, 0.1, 0.05, 0.1, 0.07) == pytest.approx(4 * base)
+    assert exp_model.dry_friction_bound(1.0, 0.1, 0.05, 0.0, 0.04) < base
 
 
 def test_kI_10_under_both_readings_of_the_lag():
@@ -108,3 +117,54 @@ def test_speed_a_throw_needs():
     v = _speed_for_range(3.0, 1.0, 9.81)
     assert v == pytest.approx(4.606, abs=1e-3)
     assert v / 9.81 * math.sqrt(v * v + 2 * 9.81 * 1.0) == pytest.approx(3.0, rel=1e-9)
+
+
+def _program_key(tree):
+    """What an ``eqx.filter_jit`` compile depends on: the static part and the leaves' abstract
+    values (shape, dtype, weak type)."""
+    import equinox as eqx
+    import jax
+
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    return (str(jax.tree.structure(dynamic)), str(static),
+            [jax.typeof(x) for x in jax.tree.leaves(dynamic)])
+
+
+def test_reruns_share_their_solver_program():
+    """The report's re-runs change array leaves only, so each reuses the compiled solver of its
+    base solve (a second-order iLQR compile is about 25 s of CPU): the elbow task with and
+    without the joint-limit barrier, the throw without it, eps0 = 0.1, fv / 3.5, 4-bar box."""
+    import dataclasses
+
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from artmuscle import tasks
+    from artmuscle.config import load_robot
+    from artmuscle.report import exp_ocp, exp_speed
+
+    author, thesis = load_robot("author_code_2dof"), load_robot("thesis_arm_2dof")
+    short = {"horizon_s": 0.1, "dt_s": 0.02}
+    off = tasks.max_joint_speed(author, **short)
+    on = tasks.max_joint_speed(author, state_limits=True, **short)
+    eps = tasks.max_joint_speed(exp_speed._with_rest_contractions(author, 0.1), **short)
+    assert _program_key(off.ocp) == _program_key(on.ocp) == _program_key(eps.ocp)
+    w_off, w_on = (float(t.ocp.running_cost.weights[t.ocp.running_cost.names.index(
+        "joint_limits")]) for t in (off, on))
+    assert w_off == 0.0 and w_on == pytest.approx(1e-3)
+    limited = tasks.throw(thesis, "co-contraction", **short)
+    free = exp_ocp.without_term(limited, "joint_limits")
+    assert _program_key(free.ocp) == _program_key(limited.ocp)
+    for cost in (free.ocp.running_cost, free.ocp.terminal_cost):
+        assert float(cost.weights[cost.names.index("joint_limits")]) == 0.0
+        assert float(cost.weights.sum()) != 0.0  # the other terms keep their weights
+    slow = eqx.tree_at(lambda a: a.valve.flow_scale, thesis, jnp.asarray(1 / 3.5))
+    assert _program_key(tasks.max_ee_speed(slow, **short).ocp) == _program_key(
+        tasks.max_ee_speed(thesis, **short).ocp)
+    case2 = tasks.max_ee_speed(author, **short)
+    four = exp_speed._with_bounds_of(case2, dataclasses.replace(
+        author, muscle_pressure_max_pa=(4e5,) * author.n_muscles))
+    assert _program_key(four.ocp) == _program_key(case2.ocp)
+    assert float(four.ocp.u_upper.max()) == pytest.approx(4.0) and float(
+        case2.ocp.u_upper.max()) == pytest.approx(5.0)
+    assert float(four.us0.max()) <= 4.0

@@ -1,6 +1,5 @@
 """Report experiments with iLQR on the 2-DoF arms (chapter 5.3): reach with two loads and
-the feed-forward PI (Figs 5.6-5.7), maximum elbow speed (Fig. 5.8), maximum hand speed in
-Case I and Case II (Figs 5.10-5.12), the throw with and without state limits (Figs
+the feed-forward PI (Figs 5.6-5.7), the throw with and without state limits (Figs
 5.14-5.15, with an animated arm) and the kick (Fig. 5.13).
 
 Quick mode keeps the thesis's horizons where they matter (1 s for the speed tasks) and
@@ -36,9 +35,6 @@ from artmuscle.report.experiments import ExperimentOutput
 if TYPE_CHECKING:
     from artmuscle.tasks.run import TaskOutcome
 
-#: Valve slow-down that mimics the author's law's larger muscle volumes on thesis_arm_2dof
-#: (about 3.5x those of eq. 3.5 at eps0 = 0.1); the re-solve with fv / 3.5 tests it.
-AUTHOR_VOLUME_RATIO = 3.5
 
 
 @dataclass(frozen=True)
@@ -192,177 +188,22 @@ def reach(quick: bool) -> ExperimentOutput:
     return ExperimentOutput(claims, figs, data)
 
 
-# ------------------------------------------------------------------ max elbow speed (5.8)
-
-
-def _with_rest_contractions(arm, eps0: float):
-    """``arm`` with both rest contractions of every joint set to ``eps0`` (the thesis's 0.1)."""
-    import equinox as eqx
-    import jax.numpy as jnp
-
-    full = jnp.full(arm.n_joints, eps0)
-    return eqx.tree_at(lambda a: (a.joints.eps0_agonist, a.joints.eps0_antagonist), arm,
-                       (full, full))
-
-
-def max_elbow_speed(quick: bool) -> ExperimentOutput:
-    """Task 2: maximise the elbow speed at T = 1 s (Case II), on both 2-DoF robots; the
-    author's model re-solved with the thesis's rest contractions (0.1 for both muscles)."""
-    from artmuscle import tasks
-    from artmuscle.model import joint as joint_mod
-    from artmuscle.tasks.run import solve_task
-
-    b = budget(quick)
-
-    def solve(arm):
-        return solve_task(tasks.max_joint_speed(arm, "independent", horizon_s=1.0,
-                                                dt_s=b.speed_dt_s), max_iter=b.max_iter)
-
-    outs = {m: solve(_arm(m)) for m in MODELS}
-    dq = {m: float(o.solution.xs[-1, 3]) for m, o in outs.items()}
-    author = _arm("author_code_2dof")
-    sym = solve(_with_rest_contractions(author, 0.1))
-    dq_sym = float(sym.solution.xs[-1, 3])
-    _, f2 = joint_mod.muscle_forces(np.array([0.0, -0.2]), 5e5, 5e5, author.joints)
-    au = outs["author_code_2dof"]
-    rerun = (f"Re-solved with the thesis's rest contractions (0.1 for both muscles): "
-             f"{dq_sym:+.2f} rad/s")
-    why = (f"the size is not reproduced: the author's model's optimum swings "
-           f"{au.state_limit_violation_rad():.2f} rad past the joint limits (this task has no "
-           f"limit barrier; {int(au.solution.iterations)} iterations, converged: "
-           f"{bool(au.solution.converged)}). {rerun}, so the rest contractions do not explain "
-           f"the gap" if dq["author_code_2dof"] < 0 else
-           f"the author's model builds the antagonist at eps_max, so the elbow extensor pulls "
-           f"{float(f2[1]):.0f} N at 5 bar with the elbow 0.2 rad extended: no muscle drives an "
-           f"extension whip past the hanging pose and the optimum flexes. {rerun}")
-    claims = [
-        models_claim("elbow speed at T = 1 s, Case II", -15.0, dq, "rad/s", "Fig. 5.8",
-                     why_not=why, extra=f"author_code_2dof with eps0 = 0.1 / 0.1: "
-                                        f"{dq_sym:+.2f} rad/s"),
-        statement_claim("the optimum is an extension whip (negative elbow speed at T)",
-                        "about -15 rad/s, i.e. extension (Fig. 5.8)",
-                        "; ".join(f"{m}: {v:+.2f} rad/s" for m, v in dq.items()),
-                        dq["author_code_2dof"] < 0, why_not=why),
-    ]
-    figs = [_task_figure("max_elbow_speed", "Maximum elbow speed at T = 1 s, Case II, "
-                         "thesis_arm_2dof (Fig. 5.8).", outs["thesis_arm_2dof"])]
-    data = {"elbow_speed_rad_s": dq, "author_eps0_0p1_elbow_speed_rad_s": dq_sym,
-            **{m: _solver_data(o) for m, o in outs.items()}}
-    return ExperimentOutput(claims, figs, data)
-
-
-# ------------------------------------------------------------------ max hand speed (5.10-5.12)
-
-
-def _hand_speeds(arm, b: Budget) -> tuple:
-    """Case I (sums 3 / 4 bar) and Case II max-hand-speed outcomes on ``arm``."""
-    from artmuscle import tasks
-    from artmuscle.tasks.run import solve_task
-
-    c1 = solve_task(tasks.max_ee_speed(arm, "co-contraction", pressure_sum_bar=(3.0, 4.0),
-                                       dt_s=b.speed_dt_s), max_iter=b.max_iter)
-    return c1, _case2(arm, b)
-
-
-def _case2(arm, b: Budget):
-    from artmuscle import tasks
-    from artmuscle.tasks.run import solve_task
-
-    return solve_task(tasks.max_ee_speed(arm, "independent", dt_s=b.speed_dt_s),
-                      max_iter=b.max_iter)
-
-
-def _reruns(b: Budget) -> dict:
-    """Case II hand speeds (m/s) of the re-runs that test the explanations of the gap, and
-    the mean stiffness (N m/rad, per joint) of the author's model bounded to 4 bar."""
-    import dataclasses
-
-    import equinox as eqx
-
-    thesis, author = _arm("thesis_arm_2dof"), _arm("author_code_2dof")
-    slow_valve = dataclasses.replace(
-        thesis.valve, flow_constant_cm3_s=thesis.valve.flow_constant_cm3_s / AUTHOR_VOLUME_RATIO)
-    slow = eqx.tree_at(lambda a: a.valve, thesis, slow_valve)
-    four = _case2(dataclasses.replace(author, muscle_pressure_max_pa=(4e5,) * author.n_muscles),
-                  b)
-    return {"thesis_fv_over_3p5": float(_case2(slow, b).ee_speed_m_s[-1]),
-            "author_4bar_all": float(four.ee_speed_m_s[-1]),
-            "author_4bar_all_stiffness_nm_rad": np.asarray(four.stiffness.full).mean(
-                axis=0).tolist()}
-
-
-def _compliance_why(case1, case2, four_bar, violation_rad: float) -> str:
-    """Why Case II is not more compliant on the author's model, from this report's numbers."""
-    return (f"on author_code_2dof the shoulder is more compliant in Case II ({case2[0]:.1f} "
-            f"against {case1[0]:.1f} N m/rad) but the elbow is "
-            f"not ({case2[1]:.1f} against {case1[1]:.1f}); with every muscle at most 4 bar "
-            f"Case II's means are {four_bar[0]:.1f}, {four_bar[1]:.1f} N m/rad. The Case II "
-            f"optimum also swings {violation_rad:.2f} rad past the joint limits")
-
-
-def max_hand_speed(quick: bool) -> ExperimentOutput:
-    """Task 3: maximise the hand speed at T = 1 s, Case I (sums 3 and 4 bar) vs Case II, on
-    both robots; re-solves of Case II with valves 3.5x slower (thesis_arm_2dof) and with every
-    muscle bounded to 4 bar (author_code_2dof)."""
-    b = budget(quick)
-    runs = {m: _hand_speeds(_arm(m), b) for m in MODELS}
-    v1 = {m: float(r[0].ee_speed_m_s[-1]) for m, r in runs.items()}
-    v2 = {m: float(r[1].ee_speed_m_s[-1]) for m, r in runs.items()}
-    viol = {m: (r[0].state_limit_violation_rad(), r[1].state_limit_violation_rad())
-            for m, r in runs.items()}
-    re = _reruns(b)
-    a_viol = viol["author_code_2dof"]
-    why_fast = (f"thesis_arm_2dof's muscles and valves (eq. 3.5: wn 10.5 / 26 rad/s at q = 0, "
-                f"against 2.7-13 rad/s for the author's law) make it faster; on it valves 3.5x "
-                f"slower give {re['thesis_fv_over_3p5']:.2f} m/s in Case II")
-    why2 = (f"the Case II optimum on author_code_2dof swings {a_viol[1]:.2f} rad beyond the "
-            f"joint limits (Case I: {a_viol[0]:.2f} rad; the task has no limit barrier); with "
-            f"every muscle bounded to 4 bar it reaches {re['author_4bar_all']:.2f} m/s (Case "
-            f"II / Case I {re['author_4bar_all'] / v1['author_code_2dof']:.2f})")
-    r = {m: v2[m] / v1[m] for m in MODELS}
-    s1 = {m: np.asarray(runs[m][0].stiffness.full).mean(axis=0) for m in MODELS}
-    s2 = {m: np.asarray(runs[m][1].stiffness.full).mean(axis=0) for m in MODELS}
-    compliant = {m: bool(np.all(s2[m] < s1[m])) for m in MODELS}
-    claims = [
-        models_claim("hand speed at T, Case I (sums 3 and 4 bar)", 3.8, v1, "m/s",
-                     "Figs 5.10, 5.12", why_not=why_fast),
-        models_claim("hand speed at T, Case II (independent)", 4.1, v2, "m/s",
-                     "Figs 5.11, 5.12", why_not=why2,
-                     extra=f"re-runs: author_code_2dof, all muscles <= 4 bar "
-                           f"{re['author_4bar_all']:.2f} m/s; thesis_arm_2dof with fv / "
-                           f"{AUTHOR_VOLUME_RATIO:g}: {re['thesis_fv_over_3p5']:.2f} m/s"),
-        models_claim("Case II / Case I hand speed", 4.1 / 3.8, r, "", "Fig. 5.12", why_not=why2),
-        statement_claim("Case II faster than Case I", "3.8 -> 4.1 m/s (+8 %, Fig. 5.12)",
-                        "; ".join(f"{m}: {v1[m]:.2f} -> {v2[m]:.2f} m/s" for m in MODELS),
-                        v2["author_code_2dof"] > v1["author_code_2dof"],
-                        why_not="the Case II solve stopped in a worse local optimum"),
-        statement_claim("Case II motion more compliant (mean -dT/dq, both joints)",
-                        "Case II slightly more compliant than Case I (Fig. 5.12)",
-                        "; ".join(f"{m}: Case I " + ", ".join(f"{v:.1f}" for v in s1[m])
-                                  + ", Case II " + ", ".join(f"{v:.1f}" for v in s2[m])
-                                  for m in MODELS) + " N m/rad",
-                        compliant["author_code_2dof"],
-                        why_not=_compliance_why(s1["author_code_2dof"], s2["author_code_2dof"],
-                                                re["author_4bar_all_stiffness_nm_rad"],
-                                                a_viol[1])),
-    ]
-    th = runs["thesis_arm_2dof"]
-    figs = [plots.compare_figure("max_hand_speed_stiffness",
-                                 [_run(th[0], "Case I"), _run(th[1], "Case II")],
-                                 _arm().joint_names,
-                                 "Maximum hand speed on thesis_arm_2dof: Case I (solid) vs Case "
-                                 "II (dashed): angles, stiffness profiles (Fig. 5.12), hand "
-                                 "speed."),
-            _task_figure("max_hand_speed_case1", "Case I, sums 3 and 4 bar (Fig. 5.10).", th[0]),
-            _task_figure("max_hand_speed_case2", "Case II, independent pressures (Fig. 5.11).",
-                         th[1])]
-    data = {"case1_m_s": v1, "case2_m_s": v2, "ratio": r, "reruns_case2_m_s": re,
-            "violation_rad": viol,
-            **{f"{m}_case{k + 1}": _solver_data(runs[m][k]) for m in MODELS for k in (0, 1)}}
-    return ExperimentOutput(claims, figs, data)
-
-
 # ------------------------------------------------------------------ throw (5.14-5.15)
+
+
+def without_term(task, name: str):
+    """``task`` with the cost term ``name`` weighted 0 in its running and terminal costs: the
+    problem without that term (``tasks.throw(..., state_limits=False)`` for the joint-limit
+    barrier) as the same compiled program as ``task`` (weights are array leaves, the lists of
+    terms static)."""
+    import equinox as eqx
+
+    def zeroed(cost):
+        return cost.weights.at[cost.names.index(name)].set(0.0)
+
+    ocp = task.ocp
+    return eqx.tree_at(lambda t: (t.ocp.running_cost.weights, t.ocp.terminal_cost.weights),
+                       task, (zeroed(ocp.running_cost), zeroed(ocp.terminal_cost)))
 
 
 def _speed_for_range(range_m: float, height_m: float, g: float) -> float:
@@ -384,8 +225,8 @@ def _author_throw(b: Budget) -> dict:
 
     arm = _arm("author_code_2dof")
     out = solve_task(tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
-                                 horizon_s=b.throw_horizon_s, dt_s=b.dt_s,
-                                 shoulder_height_m=1.5), max_iter=b.max_iter)
+                                 horizon_s=b.throw_horizon_s, dt_s=b.dt_s),
+                         max_iter=b.max_iter)  # the robot's default floor: 1.5 m
     x_end = out.solution.xs[-1]
     q_end, dq_end = x_end[:2], x_end[2:4]
     p = np.asarray(arm.ee_position(q_end))
@@ -394,7 +235,9 @@ def _author_throw(b: Budget) -> dict:
             "distance_floor_1m_m": float(ThrowDistance(arm, 1.0)(x_end)),
             "release_speed_m_s": float(np.linalg.norm(np.asarray(arm.ee_velocity(q_end,
                                                                                   dq_end)))),
-            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), 1.5 + float(p[2]), g),
+            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), out.task.shoulder_height_m
+                                                 + float(p[2]), g),
+            "floor_m": out.task.shoulder_height_m,
             "violation_deg": math.degrees(out.state_limit_violation_rad()),
             **_solver_data(out)}
 
@@ -437,12 +280,10 @@ def throw(quick: bool) -> ExperimentOutput:
 
     b = budget(quick)
     arm = _arm()
-    outs = {}
-    for limits in (True, False):
-        t = tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
-                        horizon_s=b.throw_horizon_s, dt_s=b.dt_s, state_limits=limits)
-        outs[limits] = solve_task(t, max_iter=b.max_iter)
-    lim, free = outs[True], outs[False]
+    limited = tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
+                          horizon_s=b.throw_horizon_s, dt_s=b.dt_s)
+    lim = solve_task(limited, max_iter=b.max_iter)
+    free = solve_task(without_term(limited, "joint_limits"), max_iter=b.max_iter)
     d_lim = tasks.throw_distance(lim.task, lim.solution.xs[-1])
     d_free = tasks.throw_distance(free.task, free.solution.xs[-1])
     v_lim, v_free = lim.state_limit_violation_rad(), free.state_limit_violation_rad()
