@@ -21,7 +21,8 @@ from jaxtyping import Array, ArrayLike
 from artmuscle.model.arm import Arm
 from artmuscle.model.joint import linear_coefficients
 from artmuscle.ocp.costs import CostTerm
-from artmuscle.tasks.problems import Task, ThrowDistance
+from artmuscle.tasks.objectives import ThrowDistance
+from artmuscle.tasks.problems import Task
 from artmuscle.tasks.registry import definition
 
 
