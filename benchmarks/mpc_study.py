@@ -12,7 +12,12 @@ plot per task into ``--out``.
                                    [--controllers open-loop,feedback,feedback:of,mpc:of]
                                    [--offset-free]
                                    [--chunk-size 64] [--workers 0] [--ray-address ADDR]
-                                   [--store DIR]
+                                   [--store DIR] [--oracle-samples 64]
+
+``--oracle-samples K`` adds the oracle of the maximising tasks (throw, hand speed): the task
+solved on the first ``K`` sampled plants' own arms (:mod:`artmuscle.robustness.oracle`), its
+mean over the nominal, and each controller's mean of ``metric_i / oracle_i`` over those
+samples (``controller_over_oracle``).
 
 ``--store`` keeps each chunk of samples under a hash of what determines it (a killed study
 resumes); ``--workers``/``--ray-address`` run the chunks on local processes or on Ray.
@@ -59,6 +64,30 @@ def _progress(label: str):
     return show
 
 
+def _oracle(name: str, arm, cfg, args, sol, by: dict) -> dict:
+    """The oracle on the first ``--oracle-samples`` plants and each controller's share of
+    it (mean of the per-sample ratios ``metric_i / oracle_i``)."""
+    import numpy as np
+
+    from artmuscle.robustness.oracle import oracle_metrics
+
+    k = min(args.oracle_samples, args.samples)
+    t0 = time.perf_counter()
+    o = oracle_metrics(name, arm, cfg, args.samples, args.seed, nominal_us=sol.us,
+                       indices=range(k), progress=_progress(f"{name} oracle"))
+    r = o["ratios"]
+    print(f"  oracle ({k} plants): mean / nominal {r.mean():.4f} (p5 {np.percentile(r, 5):.3f},"
+          f" p95 {np.percentile(r, 95):.3f}), {time.perf_counter() - t0:.0f} s",
+          file=sys.stderr, flush=True)
+    return {"samples": k, "sample_indices": f"0..{k - 1}",
+            "oracle_mean": float(o["metrics"].mean()), "mean_over_nominal": float(r.mean()),
+            "over_nominal_p5": float(np.percentile(r, 5)),
+            "over_nominal_p95": float(np.percentile(r, 95)),
+            "converged": int(o["converged"].sum()),
+            "controller_over_oracle": {c: float(np.mean(res.metrics[:k] / o["metrics"]))
+                                       for c, res in by.items()}}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=64)
@@ -91,6 +120,8 @@ def main() -> None:
                     help="run the chunks on this Ray cluster ('local': a local Ray)")
     ap.add_argument("--store", type=Path, default=None,
                     help="folder of the resumable per-chunk results")
+    ap.add_argument("--oracle-samples", type=int, default=0,
+                    help="solve the task on the first K sampled arms (0: no oracle)")
     ap.add_argument("--plan-cache", type=Path, default=None,
                     help="folder for the nominal solutions (<task>_plan.npz), reused if there")
     args = ap.parse_args()
@@ -101,6 +132,7 @@ def main() -> None:
     from artmuscle.robustness.mismatch import config_summary, load_mismatch
     from artmuscle.robustness.montecarlo import plot_spread, run_study
     from artmuscle.tasks import make_task
+    from artmuscle.tasks.registry import definition
 
     cfg = load_mismatch(args.mismatch)
     arm = load_robot("thesis_arm_2dof")
@@ -146,6 +178,8 @@ def main() -> None:
         if name == "reach" and "open-loop" in by:
             entry["open_loop_over_error"] = {k: float(by["open-loop"].metrics.mean()
                                                       / r.metrics.mean()) for k, r in by.items()}
+        if args.oracle_samples and definition(task).maximize:
+            entry["oracle"] = _oracle(name, arm, cfg, args, sol, by)
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)
             entry["plot_png"] = str(plot_spread(
