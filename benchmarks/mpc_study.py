@@ -12,11 +12,12 @@ plot per task into ``--out``.
                                    [--controllers open-loop,feedback,feedback:of,mpc:of]
                                    [--offset-free]
                                    [--chunk-size 64] [--workers 0] [--ray-address ADDR]
-                                   [--store DIR] [--oracle-samples 64]
+                                   [--store DIR] [--oracle-samples 64] [--oracle-smooth]
 
 ``--oracle-samples K`` adds the oracle of the maximising tasks (throw, hand speed): the task
-solved on the first ``K`` sampled plants' own arms (:mod:`artmuscle.robustness.oracle`), its
-mean over the nominal, and each controller's mean of ``metric_i / oracle_i`` over those
+solved on the first ``K`` sampled plants' own arms with their braid hysteresis
+(:mod:`artmuscle.robustness.oracle`; ``--oracle-smooth``: without it), its mean over the
+nominal, and each controller's mean of ``metric_i / oracle_i`` over those
 samples (``controller_over_oracle``).
 
 ``--store`` keeps each chunk of samples under a hash of what determines it (a killed study
@@ -74,12 +75,14 @@ def _oracle(name: str, arm, cfg, args, sol, by: dict) -> dict:
     k = min(args.oracle_samples, args.samples)
     t0 = time.perf_counter()
     o = oracle_metrics(name, arm, cfg, args.samples, args.seed, nominal_us=sol.us,
-                       indices=range(k), progress=_progress(f"{name} oracle"))
+                       indices=range(k), hysteresis=not args.oracle_smooth,
+                       progress=_progress(f"{name} oracle"))
     r = o["ratios"]
     print(f"  oracle ({k} plants): mean / nominal {r.mean():.4f} (p5 {np.percentile(r, 5):.3f},"
           f" p95 {np.percentile(r, 95):.3f}), {time.perf_counter() - t0:.0f} s",
           file=sys.stderr, flush=True)
     return {"samples": k, "sample_indices": f"0..{k - 1}",
+            "hysteresis": not args.oracle_smooth,
             "oracle_mean": float(o["metrics"].mean()), "mean_over_nominal": float(r.mean()),
             "over_nominal_p5": float(np.percentile(r, 5)),
             "over_nominal_p95": float(np.percentile(r, 95)),
@@ -122,6 +125,8 @@ def main() -> None:
                     help="folder of the resumable per-chunk results")
     ap.add_argument("--oracle-samples", type=int, default=0,
                     help="solve the task on the first K sampled arms (0: no oracle)")
+    ap.add_argument("--oracle-smooth", action="store_true",
+                    help="the oracle without the arms' braid hysteresis")
     ap.add_argument("--plan-cache", type=Path, default=None,
                     help="folder for the nominal solutions (<task>_plan.npz), reused if there")
     args = ap.parse_args()

@@ -4,10 +4,12 @@ A controller on a mismatched plant (:mod:`artmuscle.robustness.mismatch`) can at
 that plant can do. The oracle says how much that is: for sample ``i`` it builds the task on
 the sample's **true arm** (its perturbed parameters, its own valve factors per muscle and
 its joint Coulomb friction) and solves it there by iLQR, with full knowledge and no noise.
-The braid hysteresis and the command delay are switched off (the task's state and the
-iLQR's model are the nominal ``[q, dq, P, dP]``; a known delay only shifts an open-loop plan
-in time), so the oracle is the best the sampled arm's smooth dynamics allow, the ceiling a
-model-based controller approaches as its estimates become exact.
+The command delay is switched off (a known delay only shifts an open-loop plan in time), and
+so by default is the braid hysteresis (the task's state and the iLQR's model are then the
+nominal ``[q, dq, P, dP]``): the oracle is the best the sampled arm's smooth dynamics allow,
+the ceiling a model-based controller approaches as its estimates become exact.
+``hysteresis=True`` keeps the braid friction in the solved model (state ``8n``): the best
+the arm can do with its hysteresis, known exactly.
 
 ``oracle_ratio = oracle metric / nominal metric`` per sample: a mean below a goal's share of
 the nominal (for example 0.95 of the nominal throw) says the goal is above what the sampled
@@ -28,6 +30,7 @@ import numpy as np
 
 from artmuscle.errors import check_range
 from artmuscle.model.arm import Arm
+from artmuscle.model.imperfections import Imperfections
 from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import solve
 from artmuscle.robustness import mismatch as mm
@@ -37,11 +40,15 @@ from artmuscle.tasks.registry import definition
 __all__ = ["oracle_arm", "oracle_metrics"]
 
 
-def oracle_arm(plants: mm.MismatchedPlant, i: int) -> Arm:
-    """Sample ``i``'s true arm without braid hysteresis and command delay (its parameters,
-    valve factors and joint friction kept)."""
+def oracle_arm(plants: mm.MismatchedPlant, i: int, hysteresis: bool = False) -> Arm:
+    """Sample ``i``'s true arm without command delay (its parameters, valve factors and
+    joint friction kept), and without its braid hysteresis unless ``hysteresis`` (the
+    task's state is then ``[q, dq, P, dP, z]``, ``8n``)."""
     arm = jax.tree.map(lambda leaf: leaf[i], eqx.filter(plants.arm, eqx.is_array))
     arm = eqx.combine(arm, eqx.filter(plants.arm, eqx.is_array, inverse=True))
+    if hysteresis and arm.imperfections is not None and arm.imperfections.braid is not None:
+        return eqx.tree_at(lambda a: a.imperfections, arm,
+                           Imperfections(braid=arm.imperfections.braid))
     return eqx.tree_at(lambda a: a.imperfections, arm, None,
                        is_leaf=lambda v: v is None)
 
@@ -55,7 +62,8 @@ def _better(task: Task, a: Solution, b: Solution) -> Solution:
 def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples: int,
                    seed: int = 0, *, nominal_us: Any = None,
                    indices: Sequence[int] | None = None, max_iter: int = 200,
-                   restarts: bool = False, task_options: dict[str, Any] | None = None,
+                   restarts: bool = False, hysteresis: bool = False,
+                   task_options: dict[str, Any] | None = None,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """The task's metric solved on each sampled plant's own arm (module docstring).
 
@@ -68,6 +76,8 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
         indices: which samples to solve (default all): a cheaper subset of the same plants.
         max_iter: iLQR iterations per sample. restarts: also solve from the task's guess and
             keep the better.
+        hysteresis: keep each arm's braid hysteresis (:func:`oracle_arm`; a stricter
+            ceiling, the task solved with the friction state in the model).
         task_options: keyword options of the task's factory (default: none, the study's
             task).
         progress: ``progress(done, total)`` after each sample.
@@ -92,7 +102,7 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
         nominal_task, _rollout_final(nominal_task, us_nom)))
     vals, conv = [], []
     for n_done, i in enumerate(idx, start=1):
-        task = make_task(task_name, oracle_arm(plants, i), **opts)
+        task = make_task(task_name, oracle_arm(plants, i, hysteresis), **opts)
         sol = solve(task.ocp, us_nom, max_iter=max_iter)
         if restarts:
             sol = _better(task, sol, solve(task.ocp, task.us0, max_iter=max_iter))
