@@ -58,10 +58,10 @@ def _nominal(task, solve, cache: Path | None):
     return sol
 
 
-def _progress(label: str):
-    """A ``progress(done, total)`` printing one line per chunk to stderr."""
+def _progress(label: str, unit: str = "chunk"):
+    """A ``progress(done, total)`` printing one line per chunk (``unit``) to stderr."""
     def show(done: int, total: int) -> None:
-        print(f"  {label}: chunk {done}/{total}", file=sys.stderr, flush=True)
+        print(f"  {label}: {unit} {done}/{total}", file=sys.stderr, flush=True)
     return show
 
 
@@ -74,9 +74,17 @@ def _oracle(name: str, arm, cfg, args, sol, by: dict) -> dict:
 
     k = min(args.oracle_samples, args.samples)
     t0 = time.perf_counter()
-    o = oracle_metrics(name, arm, cfg, args.samples, args.seed, nominal_us=sol.us,
-                       indices=range(k), hysteresis=not args.oracle_smooth,
-                       progress=_progress(f"{name} oracle"))
+    path = None if args.plan_cache is None else args.plan_cache / (
+        f"{name}_oracle_{cfg.name}_seed{args.seed}_of{args.samples}_first{k}"
+        f"{'_smooth' if args.oracle_smooth else ''}.npz")
+    if path is not None and path.exists():
+        o = dict(np.load(path))
+    else:
+        o = oracle_metrics(name, arm, cfg, args.samples, args.seed, nominal_us=sol.us,
+                           indices=range(k), hysteresis=not args.oracle_smooth,
+                           progress=_progress(f"{name} oracle", "sample"))
+        if path is not None:
+            np.savez(path, **o)
     r = o["ratios"]
     print(f"  oracle ({k} plants): mean / nominal {r.mean():.4f} (p5 {np.percentile(r, 5):.3f},"
           f" p95 {np.percentile(r, 95):.3f}), {time.perf_counter() - t0:.0f} s",
@@ -128,7 +136,8 @@ def main() -> None:
     ap.add_argument("--oracle-smooth", action="store_true",
                     help="the oracle without the arms' braid hysteresis")
     ap.add_argument("--plan-cache", type=Path, default=None,
-                    help="folder for the nominal solutions (<task>_plan.npz), reused if there")
+                    help="folder for the nominal solutions (<task>_plan.npz) and the oracles,"
+                         " reused if there")
     args = ap.parse_args()
     artmuscle.setup()
 
@@ -174,7 +183,7 @@ def main() -> None:
                   file=sys.stderr, flush=True)
         entry = {st.result.controller: st.summary() for st in studies}
         by = {st.result.controller: st.result for st in studies}
-        if name == "throw":
+        if definition(task).maximize:  # throw, hand speed: the share of the nominal kept
             entry["mean_over_nominal"] = {k: r.metrics.mean() / r.nominal_metric
                                           for k, r in by.items()}
         if name == "reach" and "open-loop" in by and "mpc" in by:
