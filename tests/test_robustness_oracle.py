@@ -10,8 +10,8 @@ from artmuscle.config import load_robot
 from artmuscle.robustness import mismatch as mm
 from artmuscle.robustness.oracle import oracle_arm, oracle_metrics
 
-# a short hand-speed task: 10 steps, compiles in seconds
-SHORT = {"horizon_s": 0.3, "dt_s": 0.03}
+# the short hand-speed task of tests/test_control_mpc.py (30 steps, 60 iterations)
+SHORT = {"horizon_s": 0.3}
 
 
 @pytest.fixture(scope="module")
@@ -21,29 +21,33 @@ def arm():
 
 def test_oracle_arm_is_the_sample_without_hysteresis_and_delay(arm):
     cfg = mm.load_mismatch("nominal")
-    plants = mm.sample_plants(arm, cfg, 3, seed=0)
-    a = oracle_arm(plants, 2)
+    plants = mm.sample_plants(arm, cfg, 2, seed=0)
+    a = oracle_arm(plants, 1)
     assert a.imperfections is None
-    np.testing.assert_allclose(a.valve.flow_scale, plants.arm.valve.flow_scale[2])
+    np.testing.assert_allclose(a.valve.flow_scale, plants.arm.valve.flow_scale[1])
     np.testing.assert_allclose(a.joints.coulomb_friction_nm,
-                               plants.arm.joints.coulomb_friction_nm[2])
-    assert not np.allclose(a.valve.flow_scale, plants.arm.valve.flow_scale[1])
+                               plants.arm.joints.coulomb_friction_nm[1])
+    assert not np.allclose(a.valve.flow_scale, plants.arm.valve.flow_scale[0])
+    with_braid = oracle_arm(plants, 1, hysteresis=True)
+    assert with_braid.nx == 8 * arm.n_joints and float(with_braid.imperfections.braid.dry_force_n[0]) > 0
+    assert float(with_braid.imperfections.command_delay_s) == 0.0
 
 
-def test_oracle_of_exact_plants_is_the_nominal(arm):
-    """No mismatch: each sample's arm is the model, so the oracle is the nominal metric."""
-    r = oracle_metrics("max-ee-speed", arm, mm.load_mismatch("none"), 2, task_options=SHORT,
-                       max_iter=60)
-    assert r["nominal_metric"] > 0.5
-    np.testing.assert_allclose(r["ratios"], 1.0, atol=2e-3)
-
-
-def test_slower_valves_lower_the_oracle(arm):
-    """Valves at half the model's flow (the only error): the arms cannot reach the nominal
-    hand speed, whatever the controller; the oracle says by how much (0.75 measured)."""
+@pytest.mark.slow
+def test_oracle_is_the_nominal_on_exact_plants_and_lower_with_slow_valves(arm):
+    """No mismatch: each sample's arm is the model, so the oracle is the nominal metric.
+    Valves at half the model's flow (the only error): the arms cannot reach the nominal hand
+    speed, whatever the controller; the oracle says by how much. (One compiled solve serves
+    both: about 20 s of CPU, most of it the compile.)"""
+    exact = oracle_metrics("max-ee-speed", arm, mm.load_mismatch("none"), 2,
+                           task_options=SHORT, max_iter=60)
+    assert exact["nominal_metric"] > 0.5
+    np.testing.assert_allclose(exact["ratios"], 1.0, atol=2e-3)
     cfg = mm.MismatchConfig(name="slow-valves", valve_flow_scale=0.5)
-    r = oracle_metrics("max-ee-speed", arm, cfg, 3, task_options=SHORT, max_iter=60,
-                       indices=[0, 2])
-    assert list(r["indices"]) == [0, 2]
-    assert jnp.all(r["ratios"] < 0.95)
-    assert jnp.all(r["ratios"] > 0.3)
+    slow = oracle_metrics("max-ee-speed", arm, cfg, 3, task_options=SHORT, max_iter=60,
+                          indices=[0, 2])
+    assert list(slow["indices"]) == [0, 2]
+    np.testing.assert_allclose(slow["nominal_metric"], exact["nominal_metric"], rtol=1e-9)
+    assert jnp.all(slow["ratios"] < 0.95)
+    assert jnp.all(slow["ratios"] > 0.3)
+    print("slow-valve oracle ratios", slow["ratios"])

@@ -89,6 +89,9 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     check_range("--samples", samples, 1, 4096)
     check_range("--oracle-iterations", max_iter, 1, 2000)
     opts = dict(task_options or {})
+    # the valve factors per muscle, as every sample has them: one compiled solve for all
+    arm = eqx.tree_at(lambda a: a.valve.flow_scale, arm,
+                      jnp.broadcast_to(arm.valve.flow_scale, (arm.n_muscles,)))
     nominal_task = make_task(task_name, arm, **opts)
     plants = mm.sample_plants(arm, config, samples, seed)
     idx = list(range(samples)) if indices is None else [int(i) for i in indices]
