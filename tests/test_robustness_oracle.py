@@ -29,7 +29,8 @@ def test_oracle_arm_is_the_sample_without_hysteresis_and_delay(arm):
                                plants.arm.joints.coulomb_friction_nm[1])
     assert not np.allclose(a.valve.flow_scale, plants.arm.valve.flow_scale[0])
     with_braid = oracle_arm(plants, 1, hysteresis=True)
-    assert with_braid.nx == 8 * arm.n_joints and float(with_braid.imperfections.braid.dry_force_n[0]) > 0
+    assert with_braid.nx == 8 * arm.n_joints
+    assert float(with_braid.imperfections.braid.dry_force_n[0]) > 0
     assert float(with_braid.imperfections.command_delay_s) == 0.0
 
 
