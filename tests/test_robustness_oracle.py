@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -49,6 +48,6 @@ def test_oracle_is_the_nominal_on_exact_plants_and_lower_with_slow_valves(arm):
                           indices=[0, 2])
     assert list(slow["indices"]) == [0, 2]
     np.testing.assert_allclose(slow["nominal_metric"], exact["nominal_metric"], rtol=1e-9)
-    assert jnp.all(slow["ratios"] < 0.95)
-    assert jnp.all(slow["ratios"] > 0.3)
-    print("slow-valve oracle ratios", slow["ratios"])
+    # a 0.3 s motion is valve-limited: half the flow, half the hand speed (0.496 measured;
+    # the two samples are the same arm, the preset has no random errors)
+    np.testing.assert_allclose(slow["ratios"], 0.496, atol=0.02)
