@@ -47,8 +47,8 @@ class ScriptedFake:
                 d, addr = self.sock.recvfrom(2048)
                 if d[:2] == b"00":
                     host, t0, k = addr, time.perf_counter(), 0
-                elif d[:2] == b"11":
-                    self.commands.append((time.perf_counter(), struct.unpack("<16H", d[2:])))
+                else:
+                    self._record(d)
             except (TimeoutError, BlockingIOError):
                 pass
             except OSError:
@@ -62,9 +62,22 @@ class ScriptedFake:
                     self.sent.append((now, k))
                 k += 1
 
+    def _record(self, d: bytes) -> None:
+        if d[:2] == b"11":
+            self.commands.append((time.perf_counter(), struct.unpack("<16H", d[2:])))
+
     def close(self) -> None:
+        """Stop, then record what the host sent that the thread had not read yet (the vent
+        the driver sends on closing can still be queued when a loaded machine ends the
+        thread: seen in CI)."""
         self._quit.set()
         self._thread.join(2.0)
+        self.sock.setblocking(False)
+        while True:
+            try:
+                self._record(self.sock.recvfrom(2048)[0])
+            except OSError:  # BlockingIOError: nothing left
+                break
         self.sock.close()
 
 
