@@ -4,7 +4,6 @@ window's direction of approach) and writes it, ``predict`` reproduces the fit wi
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -21,15 +20,11 @@ from artmuscle.identify.model import approach_path, braid_states_after
 from artmuscle.identify.report import summary
 from artmuscle.simulate import rollout
 from artmuscle.units import PA_PER_BAR
+from lab_elbow import ELBOW, LAB_ARGS, LAB_PRES4
+from lab_elbow import cli_json as _json
 
-ELBOW = ["--joint", "elbow", "--hold", "shoulder=0"]
 #: The hysteresis of the synthetic robot (N, N/bar, 1).
 HYST = {"dry_force_n": 8.0, "force_per_bar_n": 4.0, "yield_contraction": 0.004}
-
-
-def _json(result) -> dict:
-    text = getattr(result, "stdout", None) or result.output
-    return json.loads(text[text.index("{"):text.rindex("}") + 1])
 
 
 def _robot(hyst: dict | None = None, **elbow) -> dict:
@@ -154,11 +149,6 @@ def test_synthetic_recovery_with_hysteresis_on(tmp_path):
 
 
 # ----------------------------------------------------------------------------- round trip
-LAB_PRES4 = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_pres4step.csv.gz"
-LAB_COLUMNS = {"q2_rad": "/joint_states/position[3]", "pdes3_bar": "/joint_states/effort[6]",
-               "pdes4_bar": "/joint_states/effort[7]"}
-LAB_ARGS = [a for sig, col in LAB_COLUMNS.items()
-            for a in ("--map", f"{sig}={col}_y", "--time-col-of", f"{sig}={col}_x")]
 
 
 def _round_trip(tmp_path: Path, windows: list[str], extra: list[str], free: str

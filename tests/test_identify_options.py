@@ -5,7 +5,6 @@ one model, fitted by ``identify`` and written to the robot description."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -20,6 +19,8 @@ from artmuscle.identify import free_parameters
 from artmuscle.identify.model import Structure, apply_parameters
 from artmuscle.model.valve import ValveParams, directional_frequency
 from artmuscle.units import PA_PER_BAR
+from lab_elbow import ELBOW, LAB_ARGS, LAB_PRES4, SHARED
+from lab_elbow import cli_json as _json
 
 
 def _robot(valve: dict | None = None, hyst: dict | None = None):
@@ -93,17 +94,6 @@ def test_the_options_are_free_parameters_of_the_one_model(name):
 
 
 # ----------------------------------------------------------------------------- round trip
-LAB_PRES4 = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_pres4step.csv.gz"
-LAB_COLUMNS = {"q2_rad": "/joint_states/position[3]", "pdes3_bar": "/joint_states/effort[6]",
-               "pdes4_bar": "/joint_states/effort[7]"}
-LAB_ARGS = [a for sig, col in LAB_COLUMNS.items()
-            for a in ("--map", f"{sig}={col}_y", "--time-col-of", f"{sig}={col}_x")]
-ELBOW = ["--joint", "elbow", "--hold", "shoulder=0"]
-
-
-def _json(result) -> dict:
-    text = getattr(result, "stdout", None) or result.output
-    return json.loads(text[text.index("{"):text.rindex("}") + 1])
 
 
 @pytest.mark.slow(minutes=2)
@@ -139,7 +129,6 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
 
 # ----------------------------------------------------------------------------- candidate
 CANDIDATE = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_stiction_robot.toml"
-SHARED = Path(__file__).resolve().parents[2] / "shared/data/lab_elbow"  # ../shared
 #: the candidate on the windows it was not trained on (docs/identification.md), fit %.
 CANDIDATE_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 95.36,
                       (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 94.49,

@@ -4,7 +4,6 @@ never becomes a training log."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -18,19 +17,11 @@ from artmuscle.config.schema import parse_robot, to_arm
 from artmuscle.errors import ConfigError
 from artmuscle.identify import write_native_log
 from artmuscle.simulate import rollout
+from lab_elbow import ELBOW, LAB_ARGS, LAB_PRES4, SHARED
+from lab_elbow import cli_json as _json
 
 REPO = Path(__file__).resolve().parents[1]
 LAB_LOG = REPO / "examples" / "data" / "lab_elbow_step.csv"
-LAB_COLUMNS = {"q2_rad": "/joint_states/position[3]", "pdes3_bar": "/joint_states/effort[6]",
-               "pdes4_bar": "/joint_states/effort[7]"}
-LAB_ARGS = [a for sig, col in LAB_COLUMNS.items()
-            for a in ("--map", f"{sig}={col}_y", "--time-col-of", f"{sig}={col}_x")]
-ELBOW = ["--joint", "elbow", "--hold", "shoulder=0"]
-
-
-def _json(result) -> dict:
-    text = getattr(result, "stdout", None) or result.output
-    return json.loads(text[text.index("{"):text.rindex("}") + 1])
 
 
 @pytest.fixture(scope="module")
@@ -148,9 +139,7 @@ def test_identify_then_predict_gives_the_same_fit_on_the_real_elbow(tmp_path):
 
 
 # ----------------------------------------------------------------------------- lab robot
-SHARED = Path(__file__).resolve().parents[2] / "shared/data/lab_elbow"  # ../shared
 #: 0-57.5 s of simwithinitpres4step (examples/data/README.md): both of its held-out windows.
-LAB_PRES4 = REPO / "examples" / "data" / "lab_elbow_pres4step.csv.gz"
 #: thesis_arm_2dof_lab on windows it was not trained on (docs/identification.md), fit %.
 LAB_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 92.39,
                 (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 92.97,
