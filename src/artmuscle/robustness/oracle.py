@@ -97,12 +97,12 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     idx = list(range(samples)) if indices is None else [int(i) for i in indices]
     for i in idx:
         check_range("oracle sample index", i, 0, samples - 1)
-    us_nom = nominal_task.us0 if nominal_us is None else jnp.asarray(nominal_us)
     if nominal_us is None:
-        nominal = solve(nominal_task.ocp, nominal_task.us0, max_iter=max_iter)
-        us_nom = nominal.us
-    nominal_metric = float(metrics.task_metric(
-        nominal_task, _rollout_final(nominal_task, us_nom)))
+        us_nom = solve(nominal_task.ocp, nominal_task.us0, max_iter=max_iter).us
+    else:
+        us_nom = jnp.asarray(nominal_us)
+    nominal_metric = float(metrics.task_metric(nominal_task,
+                                               nominal_task.ocp.rollout(us_nom)[-1]))
     vals, conv = [], []
     for n_done, i in enumerate(idx, start=1):
         task = make_task(task_name, oracle_arm(plants, i, hysteresis), **opts)
@@ -117,12 +117,3 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     return {"indices": np.asarray(idx), "metrics": v, "nominal_metric": nominal_metric,
             "ratios": v / nominal_metric, "converged": np.asarray(conv)}
 
-
-def _rollout_final(task: Task, us: Any) -> Any:
-    """The final state of ``us`` rolled out on the task's model."""
-    step = task.ocp.dynamics
-
-    def f(x, u):
-        return step(x, u), None
-
-    return jax.lax.scan(f, task.ocp.x0, jnp.asarray(us))[0]
