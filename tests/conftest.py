@@ -10,6 +10,17 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # MuJoCo picks its OpenGL backend when first imported: offscreen EGL for the 3-D view tests
 # (tests/test_render3d.py), whichever test file imports mujoco first
 os.environ.setdefault("MUJOCO_GL", "egl")
+# The suite is bound by XLA compiles, not by running them: LLVM's optimisation level 0 for the
+# CPU backend cuts the compile-bound tests by 20-40 % (the quick report 461 -> 346 s, the
+# severe-plant MPC test 148 -> 100 s) and slows the few run-bound ones by up to 15 % (2026-12-18,
+# quiet machine, same tests). XLA's own graph passes (fusion, simplification) are unchanged;
+# results agree with the default level to rounding. Set here, before JAX starts its backend,
+# so the xdist workers and every CLI subprocess a test starts inherit it. Benchmarks and
+# users run the default level; ARTMUSCLE_TEST_XLA_DEFAULT=1 runs the tests at it too.
+if os.environ.get("ARTMUSCLE_TEST_XLA_DEFAULT") != "1" and \
+        "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_backend_optimization_level=0").strip()
 
 import jax
 import pytest

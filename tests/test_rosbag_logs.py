@@ -141,7 +141,13 @@ def test_identify_on_a_rosbag2_and_an_mcap_file_gives_the_csv_parameters(logs):
         assert r.exit_code == 0, r.output
         text = r.stdout
         docs.append(json.loads(text[text.index("{"):text.rindex("}") + 1]))
-    assert docs[0]["parameters"] == docs[1]["parameters"] == docs[2]["parameters"]
+    # the same fit to rounding (compiled at LLVM -O0, as the suite runs, eps0 differed in its
+    # 17th digit between the CSV and the bags)
+    for doc in docs[1:]:
+        assert doc["parameters"].keys() == docs[0]["parameters"].keys()
+        for name, value in doc["parameters"].items():
+            ref = docs[0]["parameters"][name]
+            assert value == (pytest.approx(ref, rel=1e-9) if isinstance(ref, float) else ref), name
     assert docs[1]["decimated"] == docs[2]["decimated"] == {}
 
 
