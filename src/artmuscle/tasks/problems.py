@@ -154,15 +154,17 @@ def _bounds_bar(arm: Arm, imap: InputMap) -> tuple[Array, Array]:
 
 
 @eqx.filter_jit
-def _rest_state(arm: Arm, imap: InputMap, q: ArrayLike | None = None) -> tuple[Array, Array]:
-    """State at rest holding ``q`` (default: hanging) and the control (bar) that holds it.
+def _rest_state(arm: Arm, imap: InputMap, q: ArrayLike) -> tuple[Array, Array]:
+    """State at rest holding ``q`` ``(n,)`` rad (zeros: hanging) and the control (bar) that
+    holds it.
 
     Case I: the inverse statics at the fixed sums; Case II: at a 2.5-bar mean pressure.
     One compiled program (eagerly, the Newton loop of the static equilibrium recompiled on
-    every task built: 7 s of each ``artmuscle task`` before the solve).
+    every task built: 7 s of each ``artmuscle task`` before the solve); ``q`` is always an
+    array, so the hanging rest and a held target share it.
     """
     n = arm.n_joints
-    q = jnp.zeros(n) if q is None else jnp.asarray(q, dtype=float)
+    q = jnp.asarray(q, dtype=float)
     if isinstance(imap, CoContraction):
         s = imap.pressure_sum_pa
     else:
@@ -251,7 +253,7 @@ def _setup(arm: Arm, case: Case, pressure_sum_bar: ArrayLike | None, load_kg: fl
     arm = arm.with_load(load_kg)
     imap = make_input_map(arm, case, _sums_for(arm, pressure_sum_bar))
     n_steps = _n_steps(horizon_s, dt_s)
-    x0, u_rest = _rest_state(arm, imap)
+    x0, u_rest = _rest_state(arm, imap, jnp.zeros(arm.n_joints))
     return arm, imap, ControlledArm(arm, imap), n_steps, x0, u_rest
 
 
