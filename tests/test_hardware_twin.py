@@ -160,7 +160,8 @@ def test_mpc_throw_over_udp_in_lockstep_matches_the_simulation(arm) -> None:
     changes nothing), throws within 10 % of the same MPC in the pure simulation of the same
     plant sample; the loop's deadline statistics are reported. Before the fixes (plan steps
     by the tick counter, no settle, pressures as sent) the full throw went 0.15 m for 1.82 m.
-    Measured: 1.625 m over UDP, 1.723 m simulated (-5.7 %). The elbow swings 0.35 deg past
+    Measured: 1.745 m over UDP, 1.723 m simulated (+1.2 %; -5.7 % when the metric read the
+    tick one period before the task's end). The elbow swings 0.35 deg past
     its lower limit in the simulation too: the guard vents the antagonist (vent-agonist)
     rather than every muscle.
     """
@@ -181,7 +182,7 @@ def test_mpc_throw_over_udp_in_lockstep_matches_the_simulation(arm) -> None:
         with ModuleDriver(mod.address, adc_channels=arm.n_joints, counters=arm.n_joints,
                           error_words=1, period_ms=5, n_muscles=arm.n_muscles) as drv:
             report, trace = run_loop(drv, arm, plan.controller, cfg, fallback=plan.fallback)
-    udp = task_metric(plan.task, trace.q_rad, trace.dq_rad_s, trace.pdes_pa)
+    udp = task_metric(plan, trace)
     one = jax.tree.map(lambda a: a[0] if eqx.is_array(a) else a,
                        mm.sample_plants(arm, mm.PRESETS["nominal"], 1, 3))
     n_task = round(1.0 / 0.005)

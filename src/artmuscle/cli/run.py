@@ -140,8 +140,7 @@ def run(
             doc["log"] = str(csv_to_mcap(log_path, log, arm.joint_names, remove=True))
         if plan is not None:
             doc["task"] = plan.task.name
-            doc["task_metric"] = task_metric(plan.task, trace.q_rad, trace.dq_rad_s,
-                                             trace.pdes_pa)
+            doc["task_metric"] = task_metric(plan, trace)
             doc["task_metric_name"] = registry_metric_name(plan.task.name)
             doc["plan_solve_s"] = plan.solve_s
             doc["settle_s"] = plan.settle_s

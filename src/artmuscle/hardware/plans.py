@@ -7,7 +7,7 @@ plan with its time-varying iLQR gains (:class:`~artmuscle.control.mpc.GainSchedu
 ``gains:``) at the loop's period, for the task's horizon. The fallback of a tick that would
 overrun its budget is the plan's own command at that time (an open-loop replay of the solved
 plan, :class:`~artmuscle.control.mpc.OpenLoopReplay`). The task's metric is judged on the
-measured final state (:func:`task_metric`).
+state measured at the task's end (:func:`task_metric`: the loop runs one period past it).
 
 On the loop both run inside :class:`OnTheArm`, which adds what the simulation gets for free:
 
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import jax
@@ -42,6 +43,9 @@ from artmuscle.model.arm import Arm
 from artmuscle.tasks import Task
 from artmuscle.tasks.registry import definition, make_task, task_names
 from artmuscle.units import PA_PER_BAR
+
+if TYPE_CHECKING:
+    from artmuscle.hardware.loop import LoopLog
 
 #: The task controllers' spec prefixes and what they build (``control.mpc`` kinds).
 TASK_KINDS = {"mpc": "mpc", "gains": "feedback"}
@@ -105,7 +109,9 @@ class TaskPlan:
         fallback: the plan replayed open loop (the command of a tick over budget), likewise.
         task: the task it solves.
         name: the spec it was built from (``mpc:throw``).
-        duration_s: the settle and the task's horizon, s (how long the loop runs).
+        duration_s: how long the loop runs, s: the settle, the task's horizon and one period
+            more, whose tick (at the task's end) measures the final state the task's metric
+            reads (:func:`task_metric`; its command acts after the task).
         solve_s: wall time of the plan's iLQR solve, s.
         settle_s: the settle before the task starts (a whole number of periods), s.
         plan_slew_bar_s: the plan's fastest command change, one knot to the next in one
@@ -186,18 +192,23 @@ def build_task_plan(spec: str, arm: Arm, *, period_ms: int, horizon_s: float = 0
     steps = np.abs(np.diff(np.asarray(replay.pressures_des_pa), axis=0))
     slew = float(np.max(steps, initial=0.0)) / PA_PER_BAR / dt_s
     return TaskPlan(on_arm(ctrl), on_arm(replay), task, spec,
-                    settle + float(task.ocp.N * task.ocp.dt_s), solve_s, settle, slew)
+                    settle + float(task.ocp.N * task.ocp.dt_s) + dt_s, solve_s, settle, slew)
 
 
-def task_metric(task: Task, q_rad: np.ndarray, dq_rad_s: np.ndarray,
-                pdes_pa: np.ndarray) -> float:
-    """The task's own metric (registry) on the measured final state, in its unit.
+def task_metric(plan: TaskPlan, trace: LoopLog) -> float:
+    """The task's own metric (registry) on the state measured at the task's end, in its unit.
 
-    The final state is the last tick's measured ``q``, ``dq`` (``(K, n)``) with the pressures
-    taken as the last commands sent (``(K, 2n)``; the loop measures no pressure), ``dP = 0``.
+    That is the measured ``q``, ``dq`` of the tick at ``t = settle + T`` (the loop's time
+    ``trace.t_s``; the last tick if the run stopped before), with the pressures taken as the
+    command that acted until then (the loop measures no pressure) and ``dP = 0``. The tick
+    before it measured the state one period earlier: on the throw's last swing (6 rad/s at
+    the elbow) that is 2 deg short and costs 13 % of the distance.
     """
-    if len(q_rad) == 0:
+    if len(trace.q_rad) == 0:
         return float("nan")
-    x = jnp.concatenate([jnp.asarray(q_rad[-1]), jnp.asarray(dq_rad_s[-1]),
-                         jnp.asarray(pdes_pa[-1]), jnp.zeros(pdes_pa.shape[1])])
-    return float(definition(task.name).metric_of(task, x))
+    t_end = plan.settle_s + float(plan.task.ocp.N * plan.task.ocp.dt_s)
+    i = min(int(np.searchsorted(trace.t_s, t_end - 1e-9)), len(trace.t_s) - 1)
+    x = jnp.concatenate([jnp.asarray(trace.q_rad[i]), jnp.asarray(trace.dq_rad_s[i]),
+                         jnp.asarray(trace.pdes_pa[max(i - 1, 0)]),
+                         jnp.zeros(trace.pdes_pa.shape[1])])
+    return float(definition(plan.task.name).metric_of(plan.task, x))
