@@ -195,8 +195,12 @@ import json, sys, time
 import artmuscle
 artmuscle.setup(compilation_cache=False)
 from artmuscle.config import load_robot
-from artmuscle.tasks.registry import make_task
-from artmuscle.tasks.run import solve_task
+try:
+    from artmuscle.tasks.registry import make_task
+    from artmuscle.tasks.run import solve_task
+except ImportError:  # a checkout from before the task registry (artmuscle/taskrun.py)
+    from artmuscle.tasks import make_task
+    from artmuscle.taskrun import solve_task
 task = make_task(sys.argv[1], load_robot("thesis_arm_2dof"), case=sys.argv[2])
 solve_task(task)
 best = None

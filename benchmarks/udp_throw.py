@@ -139,8 +139,15 @@ def main() -> None:
                                f"{udp:.2f} m over UDP, {sim:.2f} m simulated")
     keys = ("ticks", "missed_deadlines", "period_p50_ms", "period_p99_ms", "ticks_over_budget",
             "mean_tick_ms", "p99_tick_ms", "safety_events_by_kind", "late_frames", "slew_bar_s")
+    # where a difference comes from: the last tick's measured joint state (the loop's
+    # estimate: differenced, 25 Hz low-passed rates) against the simulation's state at T
+    final = {"udp_final_q_deg": np.degrees([log["q1_rad"][-1], log["q2_rad"][-1]]).tolist(),
+             "udp_final_dq_rad_s": [float(log["dq1_rad_s"][-1]), float(log["dq2_rad_s"][-1])],
+             "udp_final_t_s": float(log["t_s"][-1] - plan.settle_s),
+             "sim_final_q_deg": np.degrees(xs[-1, :2]).tolist(),
+             "sim_final_dq_rad_s": xs[-1, 2:4].tolist()}
     print(json.dumps({"mode": mode, "udp_throw_m": udp, "sim_throw_m": sim,
-                      "ratio": udp / sim, **{k: doc[k] for k in keys},
+                      "ratio": udp / sim, **final, **{k: doc[k] for k in keys},
                       "plot": str(a.out)}, indent=2))
 
 
