@@ -253,3 +253,30 @@ def test_on_the_arm_settles_then_runs_the_task_with_modelled_pressures(short_rea
     np.testing.assert_allclose(u, inner(0.0, x, inner.init(x))[0])
     u, cs = wrap(0.09, sent, cs)
     np.testing.assert_allclose(u, inner(0.04, x, inner.init(x))[0])
+
+
+def test_task_metric_reads_the_state_at_the_task_end_not_the_last_tick(short_reach) -> None:
+    """``run --controller TASK``'s metric is the task's own on the tick at ``settle + T``
+    (the loop runs one period past it; reading the tick before cost 13 % of the UDP throw).
+    Here only that tick holds the reach's target: read there the error is 0, one tick
+    earlier or later it is the other rows' offset of 0.1 rad on both joints (|.| = 0.141)."""
+    from types import SimpleNamespace
+
+    from artmuscle.hardware.loop import LoopLog
+    from artmuscle.hardware.plans import task_metric
+
+    task, _ = short_reach
+    period, settle = 0.005, 0.5
+    t_end = settle + float(task.ocp.N * task.ocp.dt_s)
+    t = np.arange(round(t_end / period) + 3) * period  # two ticks past the end
+    q_ref = np.asarray(task.ocp.terminal_cost.terms[0].reference)[:2]
+    q = np.tile(q_ref + 0.1, (len(t), 1))
+    at_end = round(t_end / period)
+    q[at_end] = q_ref
+    n = len(t)
+    trace = LoopLog(t_s=t, q_rad=q, dq_rad_s=np.zeros((n, 2)), pdes_pa=np.full((n, 4), 2e5),
+                    label=np.zeros(n), late=np.zeros(n, bool), frame_age_s=np.zeros(n))
+    plan = SimpleNamespace(task=task, settle_s=settle)
+    assert task_metric(plan, trace) == pytest.approx(0.0, abs=1e-12)
+    cut = LoopLog(**{k: v[:at_end] for k, v in vars(trace).items()})  # stopped early
+    assert task_metric(plan, cut) == pytest.approx(0.1 * np.sqrt(2.0), rel=1e-9)
