@@ -11,12 +11,13 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # (tests/test_render3d.py), whichever test file imports mujoco first
 os.environ.setdefault("MUJOCO_GL", "egl")
 # The suite is bound by XLA compiles, not by running them: LLVM's optimisation level 0 for the
-# CPU backend cuts the compile-bound tests by 20-40 % (the quick report 461 -> 346 s, the
-# severe-plant MPC test 148 -> 100 s) and slows the few run-bound ones by up to 15 % (2026-12-18,
-# quiet machine, same tests). XLA's own graph passes (fusion, simplification) are unchanged;
-# results agree with the default level to rounding. Set here, before JAX starts its backend,
-# so the xdist workers and every CLI subprocess a test starts inherit it. Benchmarks and
-# users run the default level; ARTMUSCLE_TEST_XLA_DEFAULT=1 runs the tests at it too.
+# CPU backend cuts the compile-bound tests by 20-40 % (in .ci/run: the quick report 461 ->
+# 303-321 s, the severe-plant MPC test 148 -> 98-113 s) and slows the few run-bound ones by up
+# to 25 % (identify fit 23 -> 29 s; 2026-12-18, quiet machine). XLA's own graph passes
+# (fusion, simplification) are unchanged; results agree with the default level to rounding.
+# Set here, before JAX starts its backend, so the xdist workers and every CLI subprocess a
+# test starts inherit it. Benchmarks and users run the default level;
+# ARTMUSCLE_TEST_XLA_DEFAULT=1 runs the tests at it too.
 if os.environ.get("ARTMUSCLE_TEST_XLA_DEFAULT") != "1" and \
         "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
