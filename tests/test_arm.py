@@ -149,12 +149,13 @@ def test_pressure_ordering_agonist_flexes():
     assert float(q1[1]) > float(q0[1]) + 0.05
 
 
-# The stage chaining is the same code for every robot (plain RK4: the 2-DoF cases); the
-# 7-DoF arm runs the split step its tasks use, through its 3D chain's Jacobians (its plain
-# RK4 case compiled for 36 s of CI and checked nothing the others do not).
+# The stage chaining is the same code for every robot, and so is the split step's damping
+# Jacobian (forward-mode through the chain's mass matrix): the 2-DoF cases check both. The
+# 7-DoF arm's own Jacobians are checked by test_structured_jacobians_equal_forward_mode_autodiff
+# (its stage cases compiled for 36 s (RK4) and 43-61 s (split) of CI and checked nothing more).
 @pytest.mark.parametrize(("robot", "substeps", "implicit_damping"),
                          [("thesis_arm_2dof", 1, False), ("thesis_arm_2dof", 3, False),
-                          ("thesis_arm_2dof", 2, True), ("thesis_arm_7dof", 1, True)])
+                          ("thesis_arm_2dof", 2, True)])
 def test_rk4_stage_jacobians_equal_autodiff_of_the_step(robot, substeps, implicit_damping):
     """The iLQR's hand-chained RK4 Jacobian is the derivative of the step it linearises
     (also of the split step with implicit damping)."""

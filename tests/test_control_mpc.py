@@ -143,9 +143,11 @@ def test_commands_stay_in_bounds_on_a_severe_plant(solved):
     task, sol = solved
     plants = mm.sample_plants(task.arm, mm.PRESETS["severe"], 2, seed=1)
     lo, hi = task.arm.pressure_bounds_pa
-    variants = [(k, {}) for k in mpc.CONTROLLERS] + [
-        ("feedback", {"offset_free": True, "delay_s": 0.05}),
-        ("mpc", {"offset_free": True, "delay_s": 0.05})]
+    # the offset-free gains and MPC run the plain ones' code and clamp, plus the filter's
+    # targets: the plain variants add compiles (about 40 s of CI), not a path
+    variants = [("open-loop", {}),
+                ("feedback", {"offset_free": True, "delay_s": 0.05}),
+                ("mpc", {"offset_free": True, "delay_s": 0.05})]
     for kind, options in variants:
         ctrl = mpc.make_controller(kind, task, sol, horizon_s=0.2, rate_hz=100.0, **options)
         run = eqx.filter_vmap(lambda p, k, c=ctrl: mm.closed_loop(
