@@ -154,6 +154,20 @@ def test_max_joint_speed_converges_from_five_seeds_to_a_kkt_point(case):
     assert np.ptp(costs) <= 1e-8 * np.abs(costs).max()
 
 
+@pytest.mark.parametrize("case", ["independent", "co-contraction"])
+def test_max_joint_speed_at_its_defaults_ends_at_a_kkt_point(case):
+    """`artmuscle task max-joint-speed` as it runs (1 s, the default guess): the task's
+    tol 1e-10 takes steps where 1e-6 spent its last iterations only lowering mu (projected
+    gradient up to 5e-5). Measured on seeds 0-4 (docs/ilqr.md): 46-60 (Case II) / 12-16
+    (Case I) iterations, the same as with 1e-6, projected gradient <= 2e-7, the same cost
+    to 1e-9; CI checks the default guess (the 1 s Newton solves are slow at -O0)."""
+    t = tasks.max_joint_speed(ARM, case)
+    sol = solve_task(t).solution
+    assert bool(sol.converged), sol.message
+    assert int(sol.iterations) <= 100
+    assert projected_gradient_rel(t.ocp, sol.us) <= 1e-6
+
+
 def test_seven_dof_tasks_use_the_split_step_and_the_two_dof_ones_plain_rk4(monkeypatch):
     """The 7-DoF arm's tasks above 5 ms integrate with the split step (its stiff damping
     modes); the thesis's 2-DoF arm, and the 7-DoF at 5 ms, keep RK4. The task plant's split

@@ -102,8 +102,13 @@ class TaskOutcome:
         return doc
 
 
+#: Relative expected-improvement tolerance of :func:`solve_task` where neither the caller nor
+#: the task's registry entry gives one.
+DEFAULT_TOL = 1e-6
+
+
 def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
-               callback: ProgressCallback | None = None, tol: float = 1e-6,
+               callback: ProgressCallback | None = None, tol: float | None = None,
                **solver_options) -> TaskOutcome:
     """Solve ``task`` by iLQR from its default (symmetry-breaking) guess.
 
@@ -112,17 +117,21 @@ def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
             same ``seed`` here for the record).
         max_iter: iteration budget.
         tol: relative expected-improvement tolerance (stop when a full step promises less
-            than ``tol |J|``); 1e-6 keeps the optimum to far better than the 0.1 % that
-            separates seeds, without hundreds of creeping iterations on the speed tasks.
+            than ``tol |J|``). Default: the task's own (its registry ``solver_options``), else
+            :data:`DEFAULT_TOL`: 1e-6 keeps the optimum to far better than the 0.1 % that
+            separates seeds, without hundreds of creeping iterations of the Gauss-Newton
+            tasks.
         callback: progress callback ``(iteration, cost, mu, alpha)``.
         solver_options: forwarded to :func:`artmuscle.ocp.ilqr.solve`, over the task's
             own defaults (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`; on the
             7-DoF arm also ``line_search_batch=WIDE_LINE_SEARCH_BATCH``).
     """
-    options = {**dict(definition(task).solver_options), **solver_options}
+    options = {"tol": DEFAULT_TOL, **dict(definition(task).solver_options), **solver_options}
+    if tol is not None:
+        options["tol"] = tol
     if split_damping(task.arm, float(task.ocp.dt_s)):  # 7-DoF: the full step rarely holds
         options.setdefault("line_search_batch", WIDE_LINE_SEARCH_BATCH)
-    sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, tol=tol, **options)
+    sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, **options)
     return outcome_of(task, sol, seed=seed)
 
 
