@@ -139,33 +139,21 @@ def projected_gradient_rel(ocp, us) -> float:
 
 @pytest.mark.parametrize("case", ["independent", "co-contraction"])
 def test_max_joint_speed_converges_from_five_seeds_to_a_kkt_point(case):
-    # 0.3 s: a short whip, every pressure at a bound (measured: 11 (Case II) / 8 (Case I)
-    # iterations from each seed, the same cost to 1e-8, projected gradient 0 but for Case I
-    # seed 0 at 1e-8 from its bound); Gauss-Newton crept on the 1 s
-    # task (200 iterations, not converged), the second-order model converges
+    """`artmuscle task max-joint-speed` as it runs (1 s, the task's solver options), from
+    the default guess and seeds 1-4. Gauss-Newton crept here (200 iterations, not converged,
+    projected gradient 3e-2); the second-order model converges, and the task's tol 1e-10
+    takes steps where 1e-6 spent its last iterations only lowering mu (projected gradient up
+    to 5e-5 (Case II) / 5e-4 (Case I)). Measured: 46-60 (Case II) / 12-16 (Case I)
+    iterations, the same as with 1e-6, projected gradient <= 2e-7, one cost to 1e-9."""
     costs = []
     for seed in range(5):
-        t = tasks.max_joint_speed(ARM, case, seed=seed, horizon_s=0.3)
-        sol = solve_task(t, seed=seed, max_iter=100).solution
+        t = tasks.max_joint_speed(ARM, case, seed=seed)
+        sol = solve_task(t, seed=seed).solution
         assert bool(sol.converged), (seed, sol.message)
-        assert int(sol.iterations) <= 25
-        assert projected_gradient_rel(t.ocp, sol.us) <= 1e-6
+        assert int(sol.iterations) <= 100
+        assert projected_gradient_rel(t.ocp, sol.us) <= 1e-6, seed
         costs.append(float(sol.cost))
     assert np.ptp(costs) <= 1e-8 * np.abs(costs).max()
-
-
-@pytest.mark.parametrize("case", ["independent", "co-contraction"])
-def test_max_joint_speed_at_its_defaults_ends_at_a_kkt_point(case):
-    """`artmuscle task max-joint-speed` as it runs (1 s, the default guess): the task's
-    tol 1e-10 takes steps where 1e-6 spent its last iterations only lowering mu (projected
-    gradient up to 5e-5). Measured on seeds 0-4 (docs/ilqr.md): 46-60 (Case II) / 12-16
-    (Case I) iterations, the same as with 1e-6, projected gradient <= 2e-7, the same cost
-    to 1e-9; CI checks the default guess (the 1 s Newton solves are slow at -O0)."""
-    t = tasks.max_joint_speed(ARM, case)
-    sol = solve_task(t).solution
-    assert bool(sol.converged), sol.message
-    assert int(sol.iterations) <= 100
-    assert projected_gradient_rel(t.ocp, sol.us) <= 1e-6
 
 
 def test_seven_dof_tasks_use_the_split_step_and_the_two_dof_ones_plain_rk4(monkeypatch):
