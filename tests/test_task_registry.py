@@ -133,3 +133,40 @@ def test_toy_task_through_task_and_mpc_commands(toy_registered, tmp_path):
     doc = _json(r)
     assert doc["task"] == "toy" and doc["metric_unit"] == "rad" and doc["samples"] == 2
     assert doc["task_metric_mean"] == pytest.approx(doc["nominal_metric"], rel=1e-3)
+
+
+class _SolveSeenError(Exception):
+    """Raised by the recording solver once it has seen a solve's options."""
+
+
+def test_every_solve_of_a_task_uses_the_task_solver_options(monkeypatch):
+    """The hardware plans, the MPC's nominal plan (CLI) and the oracle solve a task with its
+    registry options (max-joint-speed: the second-order model and its tol), as
+    `artmuscle task` does; none of them drops back to Gauss-Newton."""
+    from artmuscle.hardware import plans
+    from artmuscle.ocp import ilqr
+    from artmuscle.robustness import mismatch as mm
+    from artmuscle.robustness import oracle
+    from artmuscle.tasks.run import task_solver_options
+
+    seen: list[dict] = []
+
+    def recording_solve(ocp, us0=None, **options):
+        seen.append(options)
+        raise _SolveSeenError
+
+    arm = load_robot("thesis_arm_2dof")
+    want = task_solver_options(tasks.max_joint_speed(arm, horizon_s=0.1))
+    assert want == {"second_order": True, "tol": 1e-10}
+    monkeypatch.setattr(ilqr, "solve", recording_solve)  # plans and the CLI import it late
+    monkeypatch.setattr(oracle, "solve", recording_solve)
+    with pytest.raises(_SolveSeenError):
+        plans.build_task_plan("mpc:max-joint-speed", arm, period_ms=5, task_horizon_s=0.1)
+    with pytest.raises(_SolveSeenError):
+        oracle.oracle_metrics("max-joint-speed", arm, mm.PRESETS["nominal"], 1,
+                              task_options={"horizon_s": 0.1})
+    result = CliRunner().invoke(app, ["mpc", "max-joint-speed", "--samples", "1", "--json"])
+    assert result.exit_code == 1 and "_SolveSeenError" in result.output, result.output
+    assert len(seen) == 3
+    for options in seen:
+        assert {k: options[k] for k in want} == want

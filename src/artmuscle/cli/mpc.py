@@ -120,6 +120,7 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         from artmuscle.robustness.mismatch import load_mismatch
         from artmuscle.robustness.montecarlo import MAX_SAMPLES, plot_spread, run_study
         from artmuscle.tasks import make_task
+        from artmuscle.tasks.run import task_solver_options
 
         if controller not in CONTROLLERS:
             raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}; got "
@@ -151,7 +152,7 @@ def _run(task_name: str, robot: str, controller: str, mismatch: str, samples: in
         task = make_task(task_name, arm)
         # stage messages go to stderr, also under --json (the Monte-Carlo takes minutes)
         err_console.print(f"solving {task_name} on the nominal model ...")
-        sol = solve(task.ocp, task.us0, max_iter=200)
+        sol = solve(task.ocp, task.us0, max_iter=200, **task_solver_options(task))
         how = f"chunks of {chunk_size}" if chunk_size else "one batch"
         err_console.print(f"running {controller} on {samples} '{cfg.name}' plants, {how} ...")
         with Progress(TextColumn("[bold]monte carlo[/] chunks"), BarColumn(),

@@ -47,6 +47,7 @@ from artmuscle.ocp import RK4Discretisation, Solution
 from artmuscle.ocp.ilqr import solve
 from artmuscle.tasks import Task, make_task
 from artmuscle.tasks import metrics as task_metrics
+from artmuscle.tasks.run import task_solver_options
 
 
 def _options_key(options: dict[str, Any]) -> tuple:
@@ -104,7 +105,7 @@ def solve_design(arm: Arm, task_spec: TaskSpec, us_warm: Array | None = None
         task = build_task(arm, task_spec, max(seed, 0))
         us0 = task.us0 if warm is None else warm
         sol = solve(canonical_problem(task.ocp), us0, max_iter=task_spec.max_iter,
-                tol=task_spec.tol)
+                    **{**task_solver_options(task), "tol": task_spec.tol})
         if best is None or _better(sol, best[1]):
             best = (task, sol, seed)
     assert best is not None  # seeds has at least one entry (spec validation)

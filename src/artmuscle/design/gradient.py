@@ -46,6 +46,7 @@ from artmuscle.errors import ConfigError, InputError, check_range
 from artmuscle.model.arm import Arm
 from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import solve
+from artmuscle.tasks.run import task_solver_options
 
 
 def _cost_at(theta: Array, arm: Arm, us: Array, params: tuple[DesignParameter, ...],
@@ -102,7 +103,7 @@ def resolve_warm(cfg: RobotConfig, task_spec: TaskSpec, values: dict[str, float]
 
     task = build_task(to_arm(apply_design(cfg, values)), task_spec, 0)
     sol = solve(canonical_problem(task.ocp), us_warm, max_iter=task_spec.max_iter,
-                tol=task_spec.tol)
+                **{**task_solver_options(task), "tol": task_spec.tol})
     return task, sol
 
 

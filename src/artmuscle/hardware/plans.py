@@ -42,6 +42,7 @@ from artmuscle.errors import InputError, check_range
 from artmuscle.model.arm import Arm
 from artmuscle.tasks import Task
 from artmuscle.tasks.registry import definition, make_task, task_names
+from artmuscle.tasks.run import task_solver_options
 from artmuscle.units import PA_PER_BAR
 
 if TYPE_CHECKING:
@@ -176,7 +177,7 @@ def build_task_plan(spec: str, arm: Arm, *, period_ms: int, horizon_s: float = 0
         kwargs["horizon_s"] = task_horizon_s
     task = make_task(name, arm, **kwargs)
     t0 = time.perf_counter()
-    sol = solve(task.ocp, task.us0, max_iter=max_iter)
+    sol = solve(task.ocp, task.us0, max_iter=max_iter, **task_solver_options(task))
     solve_s = time.perf_counter() - t0
     ctrl = make_controller(TASK_KINDS[kind], task, sol, horizon_s=horizon_s,
                            rate_hz=1000.0 / period_ms, delay_s=1e-3 * delay_ms,

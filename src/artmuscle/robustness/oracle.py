@@ -36,6 +36,7 @@ from artmuscle.ocp.ilqr import solve
 from artmuscle.robustness import mismatch as mm
 from artmuscle.tasks import Task, make_task, metrics
 from artmuscle.tasks.registry import definition
+from artmuscle.tasks.run import task_solver_options
 
 __all__ = ["oracle_arm", "oracle_metrics"]
 
@@ -98,7 +99,8 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     for i in idx:
         check_range("oracle sample index", i, 0, samples - 1)
     if nominal_us is None:
-        us_nom = solve(nominal_task.ocp, nominal_task.us0, max_iter=max_iter).us
+        us_nom = solve(nominal_task.ocp, nominal_task.us0, max_iter=max_iter,
+                       **task_solver_options(nominal_task)).us
     else:
         us_nom = jnp.asarray(nominal_us)
     nominal_metric = float(metrics.task_metric(nominal_task,
@@ -106,9 +108,10 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     vals, conv = [], []
     for n_done, i in enumerate(idx, start=1):
         task = make_task(task_name, oracle_arm(plants, i, hysteresis), **opts)
-        sol = solve(task.ocp, us_nom, max_iter=max_iter)
+        options = task_solver_options(task)
+        sol = solve(task.ocp, us_nom, max_iter=max_iter, **options)
         if restarts:
-            sol = _better(task, sol, solve(task.ocp, task.us0, max_iter=max_iter))
+            sol = _better(task, sol, solve(task.ocp, task.us0, max_iter=max_iter, **options))
         vals.append(float(metrics.task_metric(task, sol.xs[-1])))
         conv.append(bool(sol.converged))
         if progress is not None:

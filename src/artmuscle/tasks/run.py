@@ -9,6 +9,7 @@ document of the CLI (keys are a contract; a task's own keys come from its regist
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -107,6 +108,19 @@ class TaskOutcome:
 DEFAULT_TOL = 1e-6
 
 
+def task_solver_options(task: Task) -> dict[str, Any]:
+    """The options of :func:`artmuscle.ocp.ilqr.solve` a task is solved with, wherever it is
+    solved (:func:`solve_task`, the hardware plans, the MPC's nominal plan, the oracle, the
+    design sweeps): its registry entry's
+    (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`, e.g. max-joint-speed's
+    second-order model) and, where its step is the split one (the 7-DoF arm above 5 ms),
+    ``line_search_batch=WIDE_LINE_SEARCH_BATCH``."""
+    options = dict(definition(task).solver_options)
+    if split_damping(task.arm, float(task.ocp.dt_s)):  # 7-DoF: the full step rarely holds
+        options.setdefault("line_search_batch", WIDE_LINE_SEARCH_BATCH)
+    return options
+
+
 def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
                callback: ProgressCallback | None = None, tol: float | None = None,
                **solver_options) -> TaskOutcome:
@@ -123,14 +137,11 @@ def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
             tasks.
         callback: progress callback ``(iteration, cost, mu, alpha)``.
         solver_options: forwarded to :func:`artmuscle.ocp.ilqr.solve`, over the task's
-            own defaults (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`; on the
-            7-DoF arm also ``line_search_batch=WIDE_LINE_SEARCH_BATCH``).
+            own (:func:`task_solver_options`).
     """
-    options = {"tol": DEFAULT_TOL, **dict(definition(task).solver_options), **solver_options}
+    options = {"tol": DEFAULT_TOL, **task_solver_options(task), **solver_options}
     if tol is not None:
         options["tol"] = tol
-    if split_damping(task.arm, float(task.ocp.dt_s)):  # 7-DoF: the full step rarely holds
-        options.setdefault("line_search_batch", WIDE_LINE_SEARCH_BATCH)
     sol = solve(task.ocp, task.us0, max_iter=max_iter, callback=callback, **options)
     return outcome_of(task, sol, seed=seed)
 
