@@ -170,3 +170,21 @@ def test_every_solve_of_a_task_uses_the_task_solver_options(monkeypatch):
     assert len(seen) == 3
     for options in seen:
         assert {k: options[k] for k in want} == want
+
+
+def test_a_design_sweep_solves_its_task_with_the_task_options_and_its_own_tol(monkeypatch):
+    """The design sweeps take the task's solver options too, keeping the spec's `tol`."""
+    from artmuscle.design import evaluate
+    from artmuscle.design.spec import TaskSpec
+
+    seen: list[dict] = []
+
+    def recording_solve(ocp, us0=None, **options):
+        seen.append(options)
+        raise _SolveSeenError
+
+    monkeypatch.setattr(evaluate, "solve", recording_solve)
+    spec = TaskSpec(name="max-joint-speed", options={"horizon_s": 0.1}, tol=1e-7)
+    with pytest.raises(_SolveSeenError):
+        evaluate.solve_design(load_robot("thesis_arm_2dof"), spec)
+    assert seen[0]["second_order"] is True and seen[0]["tol"] == 1e-7
