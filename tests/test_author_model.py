@@ -173,3 +173,55 @@ def test_floor_height_is_a_throw_option():
                          (["task", "throw", "--floor-m", "0"], "--floor-m")):
         r = runner.invoke(app, args)
         assert r.exit_code == 2 and needle in r.output, r.output
+
+
+def test_author_throw_formula_is_the_demos_printed_distance():
+    """``ThrowDistance(formula="author_code")`` is the ``d`` the author's demo prints
+    (MODEL.md 9), written there in joint coordinates: ``xm = l1 c1 + l2 c12``,
+    ``ym = l1 s1 + l2 s12``, velocities of the hanging frame, ``2 vz`` for ``vz^2``,
+    ``y0 = -1.5``; the ballistic default is the physics (it agrees with the flight time
+    solved from ``z(t) = -H``)."""
+    from artmuscle.tasks.objectives import ThrowDistance
+
+    arm = load_robot("author_code_2dof")
+    q1, q2, d1, d2 = 0.168, 0.800, 2.57, 5.13
+    x = jnp.zeros(arm.nx).at[:4].set(jnp.array([q1, q2, d1, d2]))
+    l1, l2, g = 0.3511, 0.307, 9.8
+    c1, s1, c12, s12 = math.cos(q1), math.sin(q1), math.cos(q1 + q2), math.sin(q1 + q2)
+    xm_dot = l1 * c1 * d1 + l2 * c12 * (d1 + d2)
+    ym_dot = l1 * s1 * d1 + l2 * s12 * (d1 + d2)
+    xm, ym = l1 * c1 + l2 * c12, l1 * s1 + l2 * s12
+    tm = (ym_dot + math.sqrt(ym_dot * 2 + 2 * g * (ym - (-1.5)))) / g
+    assert float(ThrowDistance(arm, 1.5, "author_code")(x)) == pytest.approx(xm + xm_dot * tm,
+                                                                             rel=1e-9)
+    # the physical distance: hand at (x, z) = (l1 s1 + l2 s12, -l1 c1 - l2 c12)
+    px, pz = l1 * s1 + l2 * s12, -l1 * c1 - l2 * c12
+    t_f = (ym_dot + math.sqrt(ym_dot ** 2 + 2 * g * (1.5 + pz))) / g
+    assert pz + ym_dot * t_f - g * t_f ** 2 / 2 == pytest.approx(-1.5, abs=1e-9)
+    assert float(ThrowDistance(arm, 1.5)(x)) == pytest.approx(px + xm_dot * t_f, rel=1e-9)
+    with pytest.raises(ValueError, match="distance_formula"):
+        ThrowDistance(arm, 1.5, "matlab")
+
+
+def test_distance_formula_is_a_throw_option():
+    """``artmuscle task throw --distance-formula author_code`` maximises the printed distance;
+    the task's metric stays ballistic; other tasks and other names are refused (exit 2)."""
+    from typer.testing import CliRunner
+
+    from artmuscle.cli import app
+    from artmuscle.cli.task import _build_task
+    from artmuscle.tasks.metrics import terminal_term, throw_summary
+
+    t = _build_task("throw", "author_code_2dof", "co-contraction", "4,4", None, 0.2, 0.02, 0,
+                    distance_formula="author_code")
+    assert terminal_term(t, "distance").fn.formula == "author_code"
+    doc = throw_summary(t, jnp.tile(t.ocp.x0, (3, 1)))
+    assert doc["distance_formula"] == "author_code"
+    assert doc["objective_distance_m"] != pytest.approx(doc["throw_distance_m"], rel=1e-3)
+    runner = CliRunner()
+    for args, needle in ((["task", "reach", "--distance-formula", "author_code"],
+                          "--distance-formula applies"),
+                         (["task", "throw", "--distance-formula", "matlab"],
+                          "--distance-formula must be one of")):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2 and needle in r.output, r.output

@@ -227,6 +227,14 @@ def test_quick_numbers_of_the_thesis_rows(quick_run):
     assert throw["floor_m"] == 1.5  # the robot's default floor, not an argument
     assert throw["distance_m"] == pytest.approx(1.89, abs=0.15)
     assert throw["speed_for_3m_m_s"] == pytest.approx(4.29, abs=0.1)
+    # the thesis's "3 m predicted" read with the author's printed formula (MODEL.md 9): 2.43 m
+    # for the same release, 2.55 m when the throw maximises it (1.78 m ballistic)
+    assert throw["distance_author_formula_m"] == pytest.approx(2.43, abs=0.15)
+    printed = throw["author_formula_optimum"]
+    assert printed["printed_distance_m"] == pytest.approx(2.55, abs=0.15)
+    assert printed["printed_distance_m"] > throw["distance_author_formula_m"]
+    assert printed["ballistic_distance_m"] < throw["distance_m"]
+    assert printed["violation_deg"] < 2.0
     ceiling = data["reach"]["stiffness_ceiling_nm_rad"]
     assert ceiling["thesis_arm_2dof"][0] == pytest.approx(7.06, abs=0.01)
     assert ceiling["author_code_2dof"][0] == pytest.approx(26.24, abs=0.01)

@@ -82,7 +82,8 @@ def _write_outputs(outcome: Any, out_dir: Path, compare: dict | None = None) -> 
 
 def _build_task(name: str, robot: str, case: str, pressure_sum_bar: str | None,
                 load_kg: float | None, horizon_s: float | None, dt_s: float | None,
-                seed: int, state_limits: bool = True, floor_m: float | None = None) -> Any:
+                seed: int, state_limits: bool = True, floor_m: float | None = None,
+                distance_formula: str | None = None) -> Any:
     from artmuscle.config import load_robot
 
     defn = registry.definition(name)
@@ -108,6 +109,16 @@ def _build_task(name: str, robot: str, case: str, pressure_sum_bar: str | None,
             raise InputError(f"--floor-m applies to the {_takers('--floor-m')} task only")
         kwargs["shoulder_height_m"] = check_range("--floor-m", floor_m, 0.0, 10.0,
                                                   low_open=True, unit="m")
+    if distance_formula is not None:
+        if "--distance-formula" not in defn.cli_flags:
+            raise InputError(f"--distance-formula applies to the "
+                             f"{_takers('--distance-formula')} task only")
+        from artmuscle.tasks.objectives import THROW_FORMULAS
+
+        if distance_formula not in THROW_FORMULAS:
+            raise InputError(f"--distance-formula must be one of {', '.join(THROW_FORMULAS)}; "
+                             f"got {distance_formula!r}")
+        kwargs["distance_formula"] = distance_formula
     return defn.build(arm, **kwargs)
 
 
@@ -133,6 +144,11 @@ def task(
     floor_m: float = typer.Option(None, "--floor-m",
                                   help=f"{_takers('--floor-m')} only: release floor, m below "
                                        "the shoulder (default: 1.0; author_code_2dof 1.5)."),
+    distance_formula: str = typer.Option(
+        None, "--distance-formula",
+        help=f"{_takers('--distance-formula')} only: the distance the solve maximises: "
+             "ballistic (default) or author_code (what the thesis author's demo prints, "
+             "MODEL.md 9; not physical: the summary's throw_distance_m stays ballistic)."),
     out: Path = typer.Option(None, "--out", help="Output directory (default out/<task>)."),
     log: Path = typer.Option(None, "--log", help="Also write the trajectory as a log here: "
                                                  "CSV, or ROS 2 JointState topics (.mcap)."),
@@ -149,7 +165,8 @@ def task(
             raise InputError(f"--compare-pi applies to the {_takers('--compare-pi')} task "
                              "only")
         t = _build_task(name, robot, case, pressure_sum_bar, load_kg, horizon_s, dt_s, seed,
-                        state_limits=not no_state_limits, floor_m=floor_m)
+                        state_limits=not no_state_limits, floor_m=floor_m,
+                        distance_formula=distance_formula)
         out_dir = prepare_out(out or Path("out") / name)
         with IterationProgress(max_iter, f"{name} ({case})") as bar:
             outcome = solve_task(t, seed=seed, max_iter=max_iter, callback=bar)

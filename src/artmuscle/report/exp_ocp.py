@@ -28,6 +28,7 @@ from artmuscle.report.claims import (
     MODELS,
     bound_claim,
     models_claim,
+    number_claim,
     statement_claim,
 )
 from artmuscle.report.experiments import ExperimentOutput
@@ -218,27 +219,41 @@ def _speed_for_range(range_m: float, height_m: float, g: float) -> float:
 
 def _author_throw(b: Budget) -> dict:
     """The limited Case I 4/4 bar throw on author_code_2dof over the author's 1.5 m floor:
-    distance, release speed, the same release over a 1 m floor and the speed 3 m needs."""
+    distance, release speed, the same release over a 1 m floor, the speed 3 m needs, the
+    distance the author's demo prints for that release, and the throw re-solved to maximise
+    that printed distance (:class:`~artmuscle.tasks.objectives.ThrowDistance`
+    ``formula="author_code"``), with its printed and its ballistic distance."""
     from artmuscle import tasks
     from artmuscle.tasks.problems import ThrowDistance
     from artmuscle.tasks.run import solve_task
 
     arm = _arm("author_code_2dof")
-    out = solve_task(tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
-                                 horizon_s=b.throw_horizon_s, dt_s=b.dt_s),
-                         max_iter=b.max_iter)  # the robot's default floor: 1.5 m
-    x_end = out.solution.xs[-1]
+
+    def solve(formula: str):
+        return solve_task(tasks.throw(arm, "co-contraction", pressure_sum_bar=(4.0, 4.0),
+                                      horizon_s=b.throw_horizon_s, dt_s=b.dt_s,
+                                      distance_formula=formula),
+                          max_iter=b.max_iter)  # the robot's default floor: 1.5 m
+
+    out, printed = solve("ballistic"), solve("author_code")
+    floor = out.task.shoulder_height_m
+    x_end, x_printed = out.solution.xs[-1], printed.solution.xs[-1]
     q_end, dq_end = x_end[:2], x_end[2:4]
     p = np.asarray(arm.ee_position(q_end))
     g = -float(arm.chain.gravity_m_s2[2])
     return {"distance_m": float(tasks.throw_distance(out.task, x_end)),
             "distance_floor_1m_m": float(ThrowDistance(arm, 1.0)(x_end)),
+            "distance_author_formula_m": float(ThrowDistance(arm, floor, "author_code")(x_end)),
             "release_speed_m_s": float(np.linalg.norm(np.asarray(arm.ee_velocity(q_end,
                                                                                   dq_end)))),
-            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), out.task.shoulder_height_m
-                                                 + float(p[2]), g),
-            "floor_m": out.task.shoulder_height_m,
+            "speed_for_3m_m_s": _speed_for_range(3.0 - float(p[0]), floor + float(p[2]), g),
+            "floor_m": floor,
             "violation_deg": math.degrees(out.state_limit_violation_rad()),
+            "author_formula_optimum": {
+                "printed_distance_m": float(ThrowDistance(arm, floor, "author_code")(x_printed)),
+                "ballistic_distance_m": float(tasks.throw_distance(printed.task, x_printed)),
+                "violation_deg": math.degrees(printed.state_limit_violation_rad()),
+                **_solver_data(printed)},
             **_solver_data(out)}
 
 
@@ -290,20 +305,30 @@ def throw(quick: bool) -> ExperimentOutput:
     q = np.asarray(lim.solution.xs[:, :2])
     swings = max(count_swings(q[:, 0]), count_swings(q[:, 1]))
     au = _author_throw(b)
+    printed = au["author_formula_optimum"]
     claims = [
         models_claim("throw distance with the joint limits, Case I sums 4/4 bar", 3.0,
                      {"thesis_arm_2dof": d_lim, "author_code_2dof": au["distance_m"]}, "m",
                      "section 5.3.4: 3 m predicted (robot 2.3 m open loop)", rel_tol=0.25,
-                     why_not=f"the floor: thesis_arm_2dof 1.0 m below the shoulder ([choice], "
-                             f"MODEL.md 6), author_code_2dof 1.5 m (the author's code); the "
-                             f"author's model releases at {au['release_speed_m_s']:.2f} m/s "
-                             f"inside the limits, and a 3 m throw from that release point "
-                             f"needs at least "
+                     why_not=f"the distance formula: the author's demo prints "
+                             f"{au['distance_author_formula_m']:.2f} m for this same release "
+                             f"(its d, MODEL.md 9: the hand's position in a frame turned by "
+                             f"90 deg, 2 vz for vz^2), and re-solved to maximise that printed "
+                             f"d it prints {printed['printed_distance_m']:.2f} m (next row). "
+                             f"Ballistically the author's model releases at "
+                             f"{au['release_speed_m_s']:.2f} m/s inside the limits, and a 3 m "
+                             f"throw from that release point needs at least "
                              f"{au['speed_for_3m_m_s']:.2f} m/s at the best angle",
                      extra=f"author_code_2dof release {au['release_speed_m_s']:.2f} m/s, "
                            f"floor 1.5 m; the same release over a 1.0 m floor: "
                            f"{au['distance_floor_1m_m']:.2f} m; 3 m needs >= "
-                           f"{au['speed_for_3m_m_s']:.2f} m/s"),
+                           f"{au['speed_for_3m_m_s']:.2f} m/s; the author's printed d for "
+                           f"it: {au['distance_author_formula_m']:.2f} m"),
+        number_claim("throw distance as the author's demo prints it (its d, MODEL.md 9), "
+                     "author_code_2dof re-solved to maximise that d, Case I sums 4/4 bar", 3.0,
+                     printed["printed_distance_m"], "m",
+                     "section 5.3.4: 3 m predicted", rel_tol=0.25,
+                     why_not="the rest of the gap is the author's model's release speed"),
         bound_claim("largest joint-limit violation without the barrier",
                     "without constraints the optimum leaves the joint limits (Fig. 5.14)",
                     math.degrees(v_free), "deg", lower=1.0,

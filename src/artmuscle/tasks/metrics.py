@@ -99,9 +99,17 @@ def final_kick_speed(task: Task, x: Array) -> Array:
 
 
 def throw_summary(task: Task, xs: Array) -> dict[str, Any]:
-    """Throw's summary keys: ``throw_distance_m`` and ``release_speed_m_s`` (hand speed at T)."""
-    return {"throw_distance_m": throw_distance(task, xs[-1]),
-            "release_speed_m_s": float(ee_speeds(task.arm, xs)[-1])}
+    """Throw's summary keys: ``throw_distance_m`` (ballistic) and ``release_speed_m_s`` (hand
+    speed at T); where the task maximises another formula's distance (``distance_formula``
+    of :func:`artmuscle.tasks.throw`), also ``distance_formula`` and ``objective_distance_m``,
+    the distance by that formula."""
+    doc: dict[str, Any] = {"throw_distance_m": throw_distance(task, xs[-1]),
+                           "release_speed_m_s": float(ee_speeds(task.arm, xs)[-1])}
+    objective = terminal_term(task, "distance").fn
+    if objective.formula != "ballistic":
+        doc.update(distance_formula=objective.formula,
+                   objective_distance_m=float(objective(xs[-1])))
+    return doc
 
 
 # ---------------------------------------------------------------------- profiles

@@ -405,7 +405,7 @@ def throw(arm: Arm, case: Case = "independent", *,
           shoulder_height_m: float | None = None, state_limits: bool = True,
           limits_rad: tuple[float, float] | None = THROW_LIMITS_RAD, barrier_lambda: float = 10.0,
           barrier_weight: float = 1e-3, distance_weight: float = 1.0,
-          effort_weight: float = 0.01) -> Task:
+          effort_weight: float = 0.01, distance_formula: str = "ballistic") -> Task:
     """Task 4 (thesis eq. 5.6): maximise the throw distance ``d = kf(x(T))``.
 
     ``Cf = -d``, ``Cr = Qu int |u|^2 (+ the eq. 4.11 barrier on the joint limits)``, T = 4 s,
@@ -413,6 +413,9 @@ def throw(arm: Arm, case: Case = "independent", *,
     sums 4 and 4 bar, 3 m predicted (2.3 m measured on the robot, open loop); the optimum
     takes a few swings before release. ``shoulder_height_m`` None: the robot's default
     (:func:`release_floor_m`: 1.5 m for ``author_code_2dof``, 1.0 m otherwise).
+    ``distance_formula``: the objective's formula (:class:`ThrowDistance`); ``"author_code"``
+    maximises the distance the thesis author's demo prints, not the physical one, which
+    stays the task's metric (:func:`artmuscle.tasks.throw_distance`).
     """
     if shoulder_height_m is None:
         shoulder_height_m = release_floor_m(arm)
@@ -424,7 +427,7 @@ def throw(arm: Arm, case: Case = "independent", *,
         terms["joint_limits"] = (barrier_weight, _limits_barrier(arm, limits_rad, barrier_lambda))
     running = WeightedSum(terms)
     term_terms: dict = {"distance": (-distance_weight, FunctionCost(
-        ThrowDistance(arm, shoulder_height_m)))}
+        ThrowDistance(arm, shoulder_height_m, distance_formula)))}
     if state_limits:
         term_terms["joint_limits"] = (barrier_weight / dt_s,
                                       _limits_barrier(arm, limits_rad, barrier_lambda))

@@ -203,7 +203,7 @@ register(TaskDef(
     metric_name="throw_distance_m", metric_unit="m",
     metric_help="throw distance (thesis: 3 m predicted, 2.3 m real)",
     help="Throw (thesis task 4)", summary=_M + "throw_summary", limits_rad=THROW_LIMITS_RAD,
-    cli_flags=("--no-state-limits", "--floor-m")))
+    cli_flags=("--no-state-limits", "--floor-m", "--distance-formula")))
 register(TaskDef(
     "kick", factory=_P + "kick", metric=_M + "final_kick_speed", metric_name="kick_speed_m_s",
     metric_unit="m/s", metric_help="hand speed along the kick direction at the ball, v_ee . d",
