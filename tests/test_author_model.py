@@ -132,6 +132,10 @@ def test_per_muscle_pressure_list(tmp_path):
     ("max_bar = 5.0", "max_bar = [4.0, 4.0, 0.0, 5.0]", "max_bar\\[2\\]"),
     ("max_bar = 5.0", "max_bar = [4.0, 4.0, 25.0, 5.0]", "max_bar"),
     ("[[joints]]", '[muscle]\nvolume_law = "cylinder"\n\n[[joints]]', "volume_law"),
+    ("flow_constant_cm3_s = 380.0", "constant_wn_rad_s = [10.0, 9.0]", "one value or 4"),
+    ("flow_constant_cm3_s = 380.0", "constant_wn_rad_s = [10.0, 10.0, 0.0, 9.0]",
+     "constant_wn_rad_s"),
+    ("flow_constant_cm3_s = 380.0", "constant_wn_rad_s = -3.0", "constant_wn_rad_s"),
     ("eps0_antagonist = 0.1", 'eps0_antagonist = "max"', "eps0_antagonist"),
     ("eps0_antagonist = 0.1", "eps0_antagonist = 0.5", "eps0_antagonist = 0.5 must be below"),
     ('name = "shoulder"', 'name = "shoulder"\npressure = { max_bar = [4.0] }', "max_bar"),
@@ -141,6 +145,17 @@ def test_per_muscle_pressure_list(tmp_path):
 def test_bad_author_fields_are_named(tmp_path, old, new, needle):
     with pytest.raises(ConfigError, match=needle):
         load_robot(_write(tmp_path, old, new))
+
+
+def test_constant_wn_per_muscle_is_the_delta_p_demos_valve(tmp_path):
+    """``[valve] constant_wn_rad_s``: one value for every muscle, or one per muscle (the
+    author's delta-P demo: 10 rad/s at the shoulder, 9 at the elbow), at any angle."""
+    one = load_robot(_write(tmp_path, "flow_constant_cm3_s = 380.0", "constant_wn_rad_s = 7.5"))
+    np.testing.assert_allclose(one.natural_frequencies(jnp.array([0.3, 1.0])), [7.5] * 4)
+    per = load_robot(_write(tmp_path, "flow_constant_cm3_s = 380.0",
+                            "constant_wn_rad_s = [10.0, 10.0, 9.0, 9.0]"))
+    for q in (jnp.zeros(2), jnp.array([0.3, 1.0])):
+        np.testing.assert_allclose(per.natural_frequencies(q), [10.0, 10.0, 9.0, 9.0])
 
 
 def test_per_joint_pressure_table_over_the_robots(tmp_path):

@@ -219,6 +219,15 @@ def test_quick_numbers_of_the_thesis_rows(quick_run):
     assert elbow["author_limited_elbow_speed_rad_s"] == pytest.approx(9.74, abs=1.0)
     assert elbow["author_limited"]["state_limit_violation_rad"] < 0.02
     assert elbow["author_limited_elbow_range_rad"][1] < 2.0
+    # the author's delta-P demo (constant wn 10 / 9 rad/s, Case I 3 / 4 bar): a +14.5 rad/s
+    # flexion from the default guess, a -24.5 rad/s whip from the late guess, -18.6 inside
+    # the joint limits (elbow up to 2.01 rad)
+    demo = elbow["author_delta_p_demo"]
+    assert demo["default_guess"]["elbow_speed_rad_s"] == pytest.approx(14.5, abs=1.0)
+    assert demo["late_guess"]["elbow_speed_rad_s"] == pytest.approx(-24.5, abs=1.5)
+    assert demo["late_guess_limited"]["elbow_speed_rad_s"] == pytest.approx(-18.6, abs=1.5)
+    assert demo["late_guess_limited"]["elbow_range_rad"][1] < 2.05
+    assert demo["late_guess_limited"]["converged"]
     # 30x the effort weight: the Case II hand speed of the author's model moves by little
     x30 = hand["reruns_case2_m_s"]["author_effort_x30"]
     assert x30 == pytest.approx(5.02, abs=0.2)  # measured 0.4 % below the default weight's

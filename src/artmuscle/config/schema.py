@@ -219,7 +219,11 @@ class ValveConfig(_Strict):
     """I/P converter dynamics (eqs 3.2-3.3)."""
 
     flow_constant_cm3_s: float = Field(default=380.0, gt=0.0, le=1.0e6)
-    constant_wn_rad_s: float | None = Field(default=None, gt=0.0, le=1.0e4)
+    constant_wn_rad_s: float | list[float] | None = Field(
+        default=None,
+        description="a volume-independent wn, rad/s, in (0, 1e4]: one for every muscle, or "
+                    "one per muscle (2n, agonist first per joint; the thesis author's delta-P "
+                    "demo: 10, 10, 9, 9); absent: eq. 3.3")
     max_wn_rad_s: float = Field(default=100.0, gt=0.0, le=1.0e4)
     flow_scale: list[float] | None = Field(
         default=None, min_length=2, max_length=64,
@@ -456,7 +460,7 @@ def to_arm(cfg: RobotConfig) -> Arm:
     arm = Arm(
         chain=chain, joints=joints,
         valve=ValveParams(flow_constant_cm3_s=cfg.valve.flow_constant_cm3_s,
-                          constant_wn_rad_s=cfg.valve.constant_wn_rad_s,
+                          constant_wn_rad_s=_valve_constant_wn(cfg),
                           max_wn_rad_s=cfg.valve.max_wn_rad_s,
                           vent_scale=cfg.valve.vent_scale,
                           flow_scale=_valve_flow_scale(cfg)),
@@ -468,6 +472,21 @@ def to_arm(cfg: RobotConfig) -> Arm:
         muscle_pressure_max_pa=tuple(v * PA_PER_BAR for v in hi_bar) if per_muscle else None,
         joint_names=tuple(j.name for j in js), name=cfg.name)
     return _with_experiment_maps(arm, cfg)
+
+
+def _valve_constant_wn(cfg: RobotConfig) -> Any:
+    """``[valve] constant_wn_rad_s`` as given (None, one value, or a ``(2n,)`` array);
+    ConfigError on a wrong length or a value outside (0, 1e4] rad/s."""
+    wn = cfg.valve.constant_wn_rad_s
+    if wn is None:
+        return None
+    values = wn if isinstance(wn, list) else [wn]
+    m = 2 * len(cfg.joints)
+    if len(values) != (m if isinstance(wn, list) else 1) or not all(
+            math.isfinite(v) and 0.0 < v <= 1.0e4 for v in values):
+        raise ConfigError(f"valve.constant_wn_rad_s: give one value or {m} (one per muscle, "
+                          f"agonist first per joint), each in (0, 10000] rad/s; got {wn}")
+    return jnp.asarray(wn, dtype=float)
 
 
 def _valve_flow_scale(cfg: RobotConfig) -> Any:

@@ -135,7 +135,7 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return 1.0 if arm.valve.vent_scale is None else float(arm.valve.vent_scale)
     if kind == "valve.constant_wn_rad_s":
         if arm.valve.constant_wn_rad_s is not None:
-            return float(arm.valve.constant_wn_rad_s)
+            return float(np.mean(np.asarray(arm.valve.constant_wn_rad_s)))
         wn = np.asarray(arm.natural_frequencies(np.zeros(arm.n_joints)))
         return float(np.mean([wn[2 * i:2 * i + 2] for i in moving]))
     raise AssertionError(kind)

@@ -60,11 +60,65 @@ def _solve_in_rounds(task, max_iter: int, rounds: int):
     return out, total
 
 
+#: The delta-P demo of the thesis author (``demo_pneumatic2link_delP_DDP.m``, MODEL.md 9): a
+#: constant ``wn`` per joint (10 rad/s shoulder, 9 elbow; agonist first per joint) in place
+#: of eq. 3.3's volume law, and Case I with the sums its limits imply (3 and 4 bar).
+DELTA_P_DEMO_WN_RAD_S = (10.0, 10.0, 9.0, 9.0)
+DELTA_P_DEMO_SUMS_BAR = (3.0, 4.0)
+#: Where the late guess of the delta-P re-run turns from flexing to extending (fraction of T):
+#: the default 0.5 leads iLQR to a flexion there, 0.7 to the extension whip.
+LATE_SWITCH_FRAC = 0.7
+
+
+def _delta_p_demo(arm):
+    """``arm`` (author_code_2dof) with the delta-P demo's constant natural frequencies."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    return eqx.tree_at(lambda a: a.valve.constant_wn_rad_s, arm,
+                       jnp.asarray(DELTA_P_DEMO_WN_RAD_S), is_leaf=lambda x: x is None)
+
+
+def _delta_p_reruns(author, b: Budget) -> dict:
+    """The elbow task on the author's delta-P demo model (Case I 3/4 bar, constant wn): from
+    the default guess, from the late guess, and from the late guess inside the joint limits
+    (eq. 4.11 barrier). Per run: elbow speed at T (rad/s), elbow range (rad), solver data.
+    One compiled program for the three (guess and barrier weight are array leaves)."""
+    from artmuscle import tasks
+
+    demo = _delta_p_demo(author)
+    runs = {"default_guess": (False, 0.5), "late_guess": (False, LATE_SWITCH_FRAC),
+            "late_guess_limited": (True, LATE_SWITCH_FRAC)}
+    out = {}
+    for key, (limits, switch) in runs.items():
+        task = tasks.max_joint_speed(demo, "co-contraction",
+                                     pressure_sum_bar=DELTA_P_DEMO_SUMS_BAR, horizon_s=1.0,
+                                     dt_s=b.speed_dt_s, state_limits=limits,
+                                     guess_switch_frac=switch)
+        o, iterations = _solve_in_rounds(task, b.max_iter, LIMITED_ROUNDS)
+        q_el = np.asarray(o.solution.xs[:, 1])
+        out[key] = {"elbow_speed_rad_s": float(o.solution.xs[-1, 3]),
+                    "elbow_range_rad": [float(q_el.min()), float(q_el.max())],
+                    **_solver_data(o), "iterations": iterations}
+    return out
+
+
 def _elbow_why(dq: dict, au, limited, limited_iterations: int, dq_sym: float,
-               f2_n: float) -> str:
+               f2_n: float, demo: dict) -> str:
     """The reason of the elbow-speed rows, from this experiment's numbers."""
     rerun = (f"Re-solved with the thesis's rest contractions (0.1 for both muscles): "
              f"{dq_sym:+.2f} rad/s, so they do not explain the gap")
+    d0, dl, dll = (demo[k] for k in ("default_guess", "late_guess", "late_guess_limited"))
+    rerun += (f". With the author's delta-P demo's own valves and bounds (constant wn 10 / 9 "
+              f"rad/s, Case I sums 3 / 4 bar; MODEL.md 9) the problem has two local optima: "
+              f"a {d0['elbow_speed_rad_s']:+.2f} rad/s flexion from the default guess (elbow "
+              f"in [{d0['elbow_range_rad'][0]:.2f}, {d0['elbow_range_rad'][1]:.2f}] rad) and "
+              f"a {dl['elbow_speed_rad_s']:+.2f} rad/s whip from a later turn of the guess "
+              f"(elbow up to {dl['elbow_range_rad'][1]:.2f} rad), "
+              f"{dll['elbow_speed_rad_s']:+.2f} rad/s inside the joint limits (elbow in "
+              f"[{dll['elbow_range_rad'][0]:.2f}, {dll['elbow_range_rad'][1]:.2f}] rad, the "
+              f"range of Fig. 5.8): the thesis's -15 is the size of the first and the sign "
+              f"of the second, and which one a solve finds depends on its guess")
     if dq["author_code_2dof"] >= 0:
         return (f"the author's model builds the antagonist at eps_max, so the elbow extensor "
                 f"pulls {f2_n:.0f} N at 5 bar with the elbow 0.2 rad extended: the optimum "
@@ -87,7 +141,8 @@ def _elbow_why(dq: dict, au, limited, limited_iterations: int, dq_sym: float,
 def max_elbow_speed(quick: bool) -> ExperimentOutput:
     """Task 2: maximise the elbow speed at T = 1 s (Case II), on both 2-DoF robots, without
     state constraints as in thesis 5.3.2.1; the author's model re-solved with the eq. 4.11
-    joint-limit barrier and with the thesis's rest contractions (0.1 for both muscles)."""
+    joint-limit barrier, with the thesis's rest contractions (0.1 for both muscles), and with
+    his delta-P demo's valves and bounds (:func:`_delta_p_reruns`)."""
     from artmuscle import tasks
     from artmuscle.model import joint as joint_mod
     from artmuscle.tasks.run import solve_task
@@ -110,13 +165,19 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
     sym = solve(_with_rest_contractions(author, 0.1))
     dq_sym = float(sym.solution.xs[-1, 3])
     _, f2 = joint_mod.muscle_forces(np.array([0.0, -0.2]), 5e5, 5e5, author.joints)
+    demo = _delta_p_reruns(author, b)
     why = _elbow_why(dq, outs["author_code_2dof"], limited, limited_iterations, dq_sym,
-                     float(f2[1]))
+                     float(f2[1]), demo)
     claims = [
         models_claim("elbow speed at T = 1 s, Case II, no state constraints (thesis 5.3.2.1)",
                      -15.0, dq, "rad/s", "Fig. 5.8", why_not=why,
                      extra=f"author_code_2dof with the joint-limit barrier: {dq_lim:+.2f} "
-                           f"rad/s; with eps0 = 0.1 / 0.1: {dq_sym:+.2f} rad/s"),
+                           f"rad/s; with eps0 = 0.1 / 0.1: {dq_sym:+.2f} rad/s; the delta-P "
+                           f"demo's valves and bounds: "
+                           f"{demo['default_guess']['elbow_speed_rad_s']:+.2f} / "
+                           f"{demo['late_guess']['elbow_speed_rad_s']:+.2f} rad/s, "
+                           f"{demo['late_guess_limited']['elbow_speed_rad_s']:+.2f} inside "
+                           f"the limits"),
         statement_claim("the optimum is an extension whip (negative elbow speed at T)",
                         "about -15 rad/s, i.e. extension (Fig. 5.8)",
                         "; ".join(f"{m}: {v:+.2f} rad/s" for m, v in dq.items())
@@ -126,6 +187,7 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
     figs = [_task_figure("max_elbow_speed", "Maximum elbow speed at T = 1 s, Case II, "
                          "thesis_arm_2dof (Fig. 5.8).", outs["thesis_arm_2dof"])]
     data = {"elbow_speed_rad_s": dq, "author_eps0_0p1_elbow_speed_rad_s": dq_sym,
+            "author_delta_p_demo": demo,
             "author_limited_elbow_speed_rad_s": dq_lim,
             "author_elbow_range_rad": [float(np.min(outs["author_code_2dof"].solution.xs[:, 1])),
                                        float(np.max(outs["author_code_2dof"].solution.xs[:, 1]))],

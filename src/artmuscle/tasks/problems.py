@@ -336,11 +336,13 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
                     horizon_s: float = 1.0, dt_s: float = 0.01, seed: int = 0,
                     load_kg: float = 0.0, speed_weight: float = 1.0,
                     effort_weight: float = 0.01, state_limits: bool = False,
-                    barrier_lambda: float = 10.0, barrier_weight: float = 1e-3) -> Task:
+                    barrier_lambda: float = 10.0, barrier_weight: float = 1e-3,
+                    guess_switch_frac: float = 0.5) -> Task:
     """Task 2 (thesis eq. 5.4): maximise ``dq_joint(T)^2`` with ``Cr = Qu int |u|^2``.
 
-    The default guess flexes first and then extends, so the optimum found is the thesis's
-    extension whip (negative elbow speed, about -15 rad/s on the robot).
+    The default guess flexes first and then extends (turning at ``guess_switch_frac`` of the
+    horizon), so the optimum found is the thesis's extension whip (negative elbow speed,
+    about -15 rad/s on the robot) where that is the nearest local optimum.
 
     ``state_limits=False`` by default: thesis section 5.3.2.1 says this problem was solved
     without the state constraints ("the constraints on the state vector are not considered
@@ -363,7 +365,9 @@ def max_joint_speed(arm: Arm, case: Case = "independent", *,
     terminal = WeightedSum({"joint_speed": (
         -speed_weight, FunctionCost(JointVelocitySquared(arm.n_joints + j)))}, terminal=True)
     ocp = _problem(plant, running, terminal, x0, n_steps, dt_s)
-    us0 = _swing_guess(arm, imap, u_rest, n_steps, _seed(seed), (j,), first_sign=1.0)
+    check_range("guess_switch_frac", guess_switch_frac, 0.0, 1.0)
+    us0 = _swing_guess(arm, imap, u_rest, n_steps, _seed(seed), (j,), first_sign=1.0,
+                       switch_frac=guess_switch_frac)
     return Task(name="max-joint-speed", case=case, ocp=ocp, plant=plant, us0=us0)
 
 
