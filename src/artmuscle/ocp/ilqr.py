@@ -59,6 +59,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 from artmuscle.errors import ConfigError, InputError, SolverError, check_range
 from artmuscle.ocp.problem import OptimalControlProblem
 from artmuscle.ocp.solution import RESULTS, Solution
+from artmuscle.program_store import StoredProgram
 
 __all__ = ["RESULTS", "ILQRSettings", "Solution", "box_qp", "default_guess", "solve",
            "solve_traceable"]
@@ -630,13 +631,30 @@ def _run_chunk(ocp: OptimalControlProblem, st: ILQRSettings, s: _State,
     return jax.lax.while_loop(cond, step, (jnp.zeros((), jnp.int32), s))[1]
 
 
+def _template(cls: type, **nested: Any) -> Any:
+    """An instance of the module ``cls`` with 0 in every field but ``nested``: its tree
+    structure, without tracing (for :class:`~artmuscle.program_store.StoredProgram`)."""
+    import dataclasses
+
+    return cls(**{f.name: nested.get(f.name, 0) for f in dataclasses.fields(cls)})
+
+
+def _state_template() -> _State:
+    return _template(_State, der=_template(_Derivatives), bwd=_template(_Backward))
+
+
+def _solution_template() -> Solution:
+    return _template(Solution, status=RESULTS.successful)
+
+
 # The timed driver (:func:`solve`) runs the same iteration in three programs (start, chunks
 # of iterations, finish) and reports the progress from Python between the chunks: a program
-# with a host callback is never taken by JAX's persistent compilation cache, these are.
+# with a host callback is never taken by JAX's persistent compilation cache, these are; and
+# they are stored (jax.export), so that a new process neither traces nor lowers them again.
 _solve_jit = eqx.filter_jit(_solve_impl)
-_start_jit = eqx.filter_jit(_initial_state)
-_chunk_jit = eqx.filter_jit(_run_chunk)
-_finish_jit = eqx.filter_jit(_finish)
+_start_jit = StoredProgram(_initial_state, "ilqr-start", _state_template)
+_chunk_jit = StoredProgram(_run_chunk, "ilqr-chunk", _state_template)
+_finish_jit = StoredProgram(_finish, "ilqr-finish", _solution_template)
 #: Iterations of the first chunk when a progress callback is given (one host round-trip
 #: each chunk); later chunks last about PROGRESS_PERIOD_S, s.
 PROGRESS_CHUNK = 5

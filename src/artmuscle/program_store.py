@@ -1,0 +1,165 @@
+"""Compiled programs that a new process loads instead of tracing them again.
+
+JAX's persistent compilation cache keeps the XLA executable of a program, but every new
+process still traces and lowers the Python function before it can look the executable up;
+for the iLQR iteration with the second-order model that is about 5 s of a warm ``artmuscle
+task`` run. :class:`StoredProgram` wraps a function of pytrees like ``eqx.filter_jit`` and,
+when the compilation cache is on (:func:`artmuscle.setup`), stores the lowered program with
+``jax.export`` the first time a problem structure is seen. A later process with the same
+structure deserialises it (milliseconds) and the compilation cache serves its executable.
+
+The key of a stored program is exact, never approximate: a hash of the source of the
+``artmuscle`` package, the versions of jax, jaxlib and equinox, the float width, the backend
+and ``XLA_FLAGS``, the static part of the arguments (their tree structure and static fields,
+as ``repr``) and the shape, dtype and weak type of each array leaf. A static part that does
+not print the same in every process (a plain function or object printed with its address)
+is never stored: such calls run as ``eqx.filter_jit`` does. The output's tree structure is
+rebuilt from ``out_template`` (a cheap, trace-free instance of the output type), checked
+against the real output when the program is stored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import threading
+from collections.abc import Callable
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+
+__all__ = ["StoredProgram", "program_dir"]
+
+#: Prefix of the stored files; ``<dir>/<name>-<key>.jaxexport``.
+SUFFIX = ".jaxexport"
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+
+
+def program_dir() -> Path | None:
+    """Where stored programs live: ``programs/`` beside JAX's persistent compilation cache
+    directory, or None when that cache is off (then nothing is stored or loaded)."""
+    cache_dir = jax.config.jax_compilation_cache_dir
+    if not cache_dir:
+        return None
+    return Path(cache_dir).parent / "programs"
+
+
+@cache
+def _code_fingerprint() -> str:
+    """Hash of the artmuscle source and of the runtime that shapes a lowered program."""
+    import equinox
+    import jaxlib
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    h.update(f"{jax.__version__} {jaxlib.__version__} {equinox.__version__}".encode())
+    return h.hexdigest()
+
+
+def _runtime_key() -> str:
+    return (f"{_code_fingerprint()} x64={jax.config.jax_enable_x64} "
+            f"backend={jax.default_backend()} xla={os.environ.get('XLA_FLAGS', '')}")
+
+
+def _aval(leaf: Any) -> jax.ShapeDtypeStruct:
+    return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype,
+                                weak_type=bool(getattr(leaf, "weak_type", False)))
+
+
+class StoredProgram:
+    """``eqx.filter_jit(fn)`` whose lowered program is stored across processes.
+
+    Args:
+        fn: a pure function of pytrees (arrays are traced, everything else is static, as
+            in ``eqx.filter_jit``).
+        name: file-name prefix of the stored programs.
+        out_template: ``() -> pytree`` of the output's type with any leaves (no tracing):
+            its tree structure is the output's.
+    """
+
+    def __init__(self, fn: Callable[..., Any], name: str,
+                 out_template: Callable[[], Any]) -> None:
+        self._fn = fn
+        self._jit = eqx.filter_jit(fn)
+        self._name = name
+        self._out_template = out_template
+        self._loaded: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self.stores = 0  # programs exported by this process (for tests)
+        self.loads = 0  # programs deserialised from disk by this process
+
+    def __call__(self, *args: Any) -> Any:
+        directory = program_dir()
+        if directory is None:
+            return self._jit(*args)
+        dynamic, static = eqx.partition(args, eqx.is_array)
+        leaves, dynamic_def = jax.tree.flatten(dynamic)
+        static_text = f"{jax.tree.structure(static)!r} {jax.tree.leaves(static)!r}"
+        if _ADDRESS.search(static_text):  # not the same in another process
+            return self._jit(*args)
+        avals = [_aval(leaf) for leaf in leaves]
+        key = hashlib.sha256(f"{_runtime_key()}\n{static_text}\n{dynamic_def!r}\n"
+                             f"{[(a.shape, str(a.dtype), a.weak_type) for a in avals]}"
+                             .encode()).hexdigest()[:32]
+        program = self._loaded.get(key)
+        if program is None:
+            program = self._load_or_store(directory / f"{self._name}-{key}{SUFFIX}", key,
+                                          static, dynamic_def, avals)
+            if program is None:
+                return self._jit(*args)
+        out = program(*leaves)
+        return jax.tree.unflatten(jax.tree.structure(self._out_template()), out)
+
+    def _load_or_store(self, path: Path, key: str, static: Any, dynamic_def: Any,
+                       avals: list[jax.ShapeDtypeStruct]) -> Any:
+        from jax import export
+
+        with self._lock:
+            if key in self._loaded:
+                return self._loaded[key]
+            try:
+                exported = export.deserialize(bytearray(path.read_bytes()))
+                self.loads += 1
+            except Exception:  # absent, unreadable or corrupt: store it anew
+                exported = self._store(path, static, dynamic_def, avals)
+            if exported is None:
+                return None
+            program = jax.jit(exported.call)  # one jit: repeated calls skip re-lowering
+            self._loaded[key] = program
+            return program
+
+    def _store(self, path: Path, static: Any, dynamic_def: Any,
+               avals: list[jax.ShapeDtypeStruct]) -> Any:
+        from jax import export
+
+        out_def: list[Any] = []
+
+        def flat(*leaves: Any) -> list[Any]:
+            args = eqx.combine(jax.tree.unflatten(dynamic_def, leaves), static)
+            out = self._fn(*args)
+            out_def.append(jax.tree.structure(out))
+            return jax.tree.leaves(out)
+
+        try:
+            exported = export.export(jax.jit(flat))(*avals)
+            blob = exported.serialize()
+        except Exception:  # no flatbuffers, or an op that jax.export refuses
+            return None  # run as eqx.filter_jit does, without storing
+        if out_def[0] != jax.tree.structure(self._out_template()):
+            return None  # the template does not describe the output: never store
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(blob)
+            tmp.replace(path)  # atomic: a concurrent reader sees all or nothing
+            self.stores += 1
+        except OSError:  # read-only cache: use it in this process only
+            pass
+        return exported
