@@ -13,7 +13,9 @@ The key of a stored program is exact, never approximate: a hash of the source of
 and ``XLA_FLAGS``, the static part of the arguments (their tree structure and static fields,
 as ``repr``) and the shape, dtype and weak type of each array leaf. A static part that does
 not print the same in every process (a plain function or object printed with its address)
-is never stored: such calls run as ``eqx.filter_jit`` does. The output's tree structure is
+is never stored: such calls run as ``eqx.filter_jit`` does, and so do calls inside a
+trace (under ``grad``, ``vmap`` or ``jit``, the stored program is not differentiable or
+batchable). The output's tree structure is
 rebuilt from ``out_template`` (a cheap, trace-free instance of the output type), checked
 against the real output when the program is stored.
 """
@@ -79,7 +81,8 @@ class StoredProgram:
     Args:
         fn: a pure function of pytrees (arrays are traced, everything else is static, as
             in ``eqx.filter_jit``).
-        name: file-name prefix of the stored programs.
+        name: file-name prefix of the stored programs (with ``fn``'s qualified name, part
+            of the key).
         out_template: ``() -> pytree`` of the output's type with any leaves (no tracing):
             its tree structure is the output's.
     """
@@ -89,6 +92,7 @@ class StoredProgram:
         self._fn = fn
         self._jit = eqx.filter_jit(fn)
         self._name = name
+        self._qualname = f"{fn.__module__}.{fn.__qualname__}"
         self._out_template = out_template
         self._loaded: dict[str, Any] = {}
         self._lock = threading.Lock()
@@ -101,11 +105,14 @@ class StoredProgram:
             return self._jit(*args)
         dynamic, static = eqx.partition(args, eqx.is_array)
         leaves, dynamic_def = jax.tree.flatten(dynamic)
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+            return self._jit(*args)  # inside a trace (grad, vmap, jit): the jit path
         static_text = f"{jax.tree.structure(static)!r} {jax.tree.leaves(static)!r}"
         if _ADDRESS.search(static_text):  # not the same in another process
             return self._jit(*args)
         avals = [_aval(leaf) for leaf in leaves]
-        key = hashlib.sha256(f"{_runtime_key()}\n{static_text}\n{dynamic_def!r}\n"
+        key = hashlib.sha256(f"{_runtime_key()}\n{self._qualname}\n{static_text}\n"
+                             f"{dynamic_def!r}\n"
                              f"{[(a.shape, str(a.dtype), a.weak_type) for a in avals]}"
                              .encode()).hexdigest()[:32]
         program = self._loaded.get(key)

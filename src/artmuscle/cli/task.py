@@ -157,7 +157,6 @@ def task(
     """Solve a thesis task by box-constrained iLQR; write summary.json, trajectory.csv, plots."""
 
     def job() -> None:
-        from artmuscle.control.tracking import compare_with_pi
         from artmuscle.tasks.run import solve_task
 
         check_range("--max-iter", max_iter, 1, 10000)
@@ -172,6 +171,8 @@ def task(
             outcome = solve_task(t, seed=seed, max_iter=max_iter, callback=bar)
         compare = None
         if compare_pi:
+            from artmuscle.control.tracking import compare_with_pi  # the simulator: 0.5 s
+
             cmp_doc = compare_with_pi(outcome)
             ts, xs, st = cmp_doc.pop("_pi_trajectory")
             outcome.extra.update(cmp_doc)

@@ -21,6 +21,7 @@ from jaxtyping import Array, ArrayLike
 from artmuscle.model.arm import Arm
 from artmuscle.model.joint import linear_coefficients
 from artmuscle.ocp.costs import CostTerm
+from artmuscle.program_store import StoredProgram
 from artmuscle.tasks.objectives import ThrowDistance
 from artmuscle.tasks.problems import Task
 from artmuscle.tasks.registry import definition
@@ -103,13 +104,26 @@ def throw_summary(task: Task, xs: Array) -> dict[str, Any]:
     speed at T); where the task maximises another formula's distance (``distance_formula``
     of :func:`artmuscle.tasks.throw`), also ``distance_formula`` and ``objective_distance_m``,
     the distance by that formula."""
-    doc: dict[str, Any] = {"throw_distance_m": throw_distance(task, xs[-1]),
-                           "release_speed_m_s": float(ee_speeds(task.arm, xs)[-1])}
-    objective = terminal_term(task, "distance").fn
-    if objective.formula != "ballistic":
-        doc.update(distance_formula=objective.formula,
-                   objective_distance_m=float(objective(xs[-1])))
+    distance, speed, by_objective = _throw_values(task, xs[-1])
+    doc: dict[str, Any] = {"throw_distance_m": float(distance),
+                           "release_speed_m_s": float(speed)}
+    formula = terminal_term(task, "distance").fn.formula
+    if formula != "ballistic":
+        doc.update(distance_formula=formula, objective_distance_m=float(by_objective))
     return doc
+
+
+def _throw_values_impl(task: Task, x: Array) -> tuple[Array, Array, Array]:
+    """At the release state ``x``: ballistic distance (m), hand speed (m/s), and the
+    distance by the task's own objective formula (m)."""
+    n = task.arm.n_joints
+    return (final_throw_distance(task, x),
+            jnp.linalg.norm(task.arm.ee_velocity(x[:n], x[n:2 * n])),
+            terminal_term(task, "distance").fn(x))
+
+
+#: One stored program (:mod:`artmuscle.program_store`): no tracing in a warm process.
+_throw_values = StoredProgram(_throw_values_impl, "throw-summary", lambda: (0, 0, 0))
 
 
 # ---------------------------------------------------------------------- profiles

@@ -40,6 +40,7 @@ from artmuscle.ocp import (
     RK4Discretisation,
     WeightedSum,
 )
+from artmuscle.program_store import StoredProgram
 from artmuscle.tasks.objectives import (  # noqa: F401  (re-exported: the tasks' objectives)
     EEPositionError,
     EESpeedSquared,
@@ -153,15 +154,15 @@ def _bounds_bar(arm: Arm, imap: InputMap) -> tuple[Array, Array]:
     return lo / PA_PER_BAR, hi / PA_PER_BAR
 
 
-@eqx.filter_jit
-def _rest_state(arm: Arm, imap: InputMap, q: ArrayLike) -> tuple[Array, Array]:
+def _rest_state_impl(arm: Arm, imap: InputMap, q: ArrayLike) -> tuple[Array, Array]:
     """State at rest holding ``q`` ``(n,)`` rad (zeros: hanging) and the control (bar) that
     holds it.
 
     Case I: the inverse statics at the fixed sums; Case II: at a 2.5-bar mean pressure.
     One compiled program (eagerly, the Newton loop of the static equilibrium recompiled on
-    every task built: 7 s of each ``artmuscle task`` before the solve); ``q`` is always an
-    array, so the hanging rest and a held target share it.
+    every task built: 7 s of each ``artmuscle task`` before the solve), stored as
+    :data:`_rest_state`; ``q`` is always an array, so the hanging rest and a held target
+    share it.
     """
     n = arm.n_joints
     q = jnp.asarray(q, dtype=float)
@@ -174,6 +175,11 @@ def _rest_state(arm: Arm, imap: InputMap, q: ArrayLike) -> tuple[Array, Array]:
     q_eq = static_equilibrium(arm, p, q)
     u = imap.from_pressures(p) / PA_PER_BAR
     return arm.make_state(q_eq, pressures_pa=p), u
+
+
+#: One stored program per arm structure (:mod:`artmuscle.program_store`): a warm process
+#: builds a task without tracing the Newton loop of the static equilibrium.
+_rest_state = StoredProgram(_rest_state_impl, "task-rest-state", lambda: (0, 0))
 
 
 #: Most steps N = horizon / dt of a task: iLQR keeps per-step states, controls, gains and

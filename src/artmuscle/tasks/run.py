@@ -12,9 +12,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from jaxtyping import Array
 
 from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import ProgressCallback, solve
+from artmuscle.program_store import StoredProgram
 from artmuscle.tasks.metrics import (
     Stiffness,
     ee_speeds,
@@ -146,12 +148,20 @@ def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
     return outcome_of(task, sol, seed=seed)
 
 
+def _profiles(task: Task, us: Array, xs: Array) -> tuple[Array, Stiffness, Array]:
+    return task.pressures_pa(us), stiffness_profiles(task.arm, xs), ee_speeds(task.arm, xs)
+
+
+#: The derived profiles of a solution as one stored program (no tracing in a warm process).
+_profiles_program = StoredProgram(
+    _profiles, "task-profiles", lambda: (0, Stiffness(linear=0, full=0), 0))
+
+
 def outcome_of(task: Task, sol: Solution, seed: int = 0) -> TaskOutcome:
     """Wrap an existing solution of ``task`` with its derived profiles."""
-    return TaskOutcome(
-        task=task, solution=sol, pressures_des_pa=np.asarray(task.pressures_pa(sol.us)),
-        stiffness=stiffness_profiles(task.arm, sol.xs),
-        ee_speed_m_s=np.asarray(ee_speeds(task.arm, sol.xs)), seed=seed)
+    pressures, stiffness, speeds = _profiles_program(task, sol.us, sol.xs)
+    return TaskOutcome(task=task, solution=sol, pressures_des_pa=np.asarray(pressures),
+                       stiffness=stiffness, ee_speed_m_s=np.asarray(speeds), seed=seed)
 
 
 def overshoot_deg(ts: np.ndarray, q: np.ndarray, q_ref: np.ndarray, q0: np.ndarray) -> np.ndarray:
