@@ -170,9 +170,9 @@ def test_reruns_share_their_solver_program():
     assert float(four.us0.max()) <= 4.0
     # the delta-P demo's three elbow re-runs (guess turning at T/2 or 0.7 T, barrier off/on)
     demo = exp_speed._delta_p_demo(author)
-    keys = {_program_key(tasks.max_joint_speed(
+    keys = {repr(_program_key(tasks.max_joint_speed(
         demo, "co-contraction", pressure_sum_bar=exp_speed.DELTA_P_DEMO_SUMS_BAR,
-        state_limits=lim, guess_switch_frac=sw, **short).ocp)
+        state_limits=lim, guess_switch_frac=sw, **short).ocp))
         for lim, sw in ((False, 0.5), (False, exp_speed.LATE_SWITCH_FRAC),
                         (True, exp_speed.LATE_SWITCH_FRAC))}
     assert len(keys) == 1
