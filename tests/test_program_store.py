@@ -103,6 +103,18 @@ def test_a_corrupt_file_is_replaced(store):
     assert prog.stores == 1 and path.stat().st_size > 100
 
 
+def test_prune_deletes_the_least_recently_used_first(tmp_path):
+    for i, name in enumerate(("old", "mid", "new")):
+        path = tmp_path / f"{name}{program_store.SUFFIX}"
+        path.write_bytes(b"x" * 100)
+        os.utime(path, (1000 + i, 1000 + i))
+    (tmp_path / "other.txt").write_bytes(b"y" * 1000)  # not a stored program: kept
+    assert program_store.prune(tmp_path, max_bytes=250) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        f"mid{program_store.SUFFIX}", f"new{program_store.SUFFIX}", "other.txt"]
+    assert program_store.prune(tmp_path, max_bytes=250) == 0
+
+
 def test_without_the_compilation_cache_nothing_is_stored(tmp_path, monkeypatch):
     monkeypatch.setattr(program_store, "program_dir", lambda: None)
     prog = StoredProgram(_fn, "t", _template)

@@ -22,6 +22,7 @@ against the real output when the program is stored.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
@@ -36,8 +37,11 @@ import jax
 
 __all__ = ["StoredProgram", "program_dir"]
 
-#: Prefix of the stored files; ``<dir>/<name>-<key>.jaxexport``.
+#: Suffix of the stored files; ``<dir>/<name>-<key>.jaxexport``.
 SUFFIX = ".jaxexport"
+#: Size of the folder above which storing a program deletes the least recently used ones
+#: (a new version of the package keys every program anew), bytes.
+MAX_STORE_BYTES = 512 * 2**20
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 
 
@@ -134,6 +138,7 @@ class StoredProgram:
             try:
                 exported = export.deserialize(bytearray(path.read_bytes()))
                 self.loads += 1
+                _touch(path)
             except Exception:  # absent, unreadable or corrupt: store it anew
                 exported = self._store(path, static, dynamic_def, avals)
             if exported is None:
@@ -167,6 +172,36 @@ class StoredProgram:
             tmp.write_bytes(blob)
             tmp.replace(path)  # atomic: a concurrent reader sees all or nothing
             self.stores += 1
+            prune(path.parent)
         except OSError:  # read-only cache: use it in this process only
             pass
         return exported
+
+
+def _touch(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        os.utime(path)  # "recently used", for prune
+
+
+def prune(directory: Path, max_bytes: int = MAX_STORE_BYTES) -> int:
+    """Delete the least recently used stored programs until ``directory`` holds at most
+    ``max_bytes``; returns how many were deleted (absent or vanishing files are skipped)."""
+    files = []
+    for path in directory.glob(f"*{SUFFIX}"):
+        try:
+            st = path.stat()
+        except OSError:
+            continue
+        files.append((st.st_mtime, st.st_size, path))
+    total = sum(size for _, size, _ in files)
+    deleted = 0
+    for _, size, path in sorted(files):
+        if total <= max_bytes:
+            break
+        try:
+            path.unlink()
+        except OSError:
+            continue
+        total -= size
+        deleted += 1
+    return deleted

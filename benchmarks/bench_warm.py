@@ -1,0 +1,83 @@
+"""Wall time of CLI commands in a new process, cold (empty caches) and warm, against a
+baseline source tree in the same run (issue 17, "warm means warm").
+
+Each source tree gets its own empty ``XDG_CACHE_HOME`` (JAX's compilation cache and the
+stored programs of :mod:`artmuscle.program_store` live there); the first run of a command
+fills it (cold) and the next ``--repeat`` runs use it (warm). The command runs as users run
+it: ``python -m artmuscle ...`` in a subprocess, nothing imported beforehand.
+
+    python benchmarks/bench_warm.py --baseline-src /tmp/base/src
+    python benchmarks/bench_warm.py --only task --repeat 3
+
+The baseline is any checkout's ``src`` (``git archive REV src | tar -x -C /tmp/base``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+#: name -> CLI arguments (each writes into its own output folder under the run's temp dir).
+COMMANDS = {
+    "task": ["task", "max-joint-speed", "--json"],
+    "demo": ["demo", "--json"],
+}
+
+
+def _run(src: Path, cache: Path, out: Path, args: list[str]) -> float:
+    env = {**os.environ, "PYTHONPATH": str(src), "XDG_CACHE_HOME": str(cache),
+           "ARTMUSCLE_COMPILE_CACHE": "1"}
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "artmuscle", *args, "--out", str(out)],
+                       env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"{' '.join(args)} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+    return wall
+
+
+def measure(src: Path, names: list[str], repeat: int) -> dict[str, tuple[float, list[float]]]:
+    """``{command: (cold s, [warm s, ...])}`` for the tree at ``src``, from empty caches."""
+    result = {}
+    with tempfile.TemporaryDirectory(prefix="bench_warm_") as tmp:
+        cache = Path(tmp) / "cache"
+        for name in names:
+            out = Path(tmp) / name
+            cold = _run(src, cache, out, COMMANDS[name])
+            warm = [_run(src, cache, out, COMMANDS[name]) for _ in range(repeat)]
+            result[name] = (cold, warm)
+            print(f"  {src}: {name} cold {cold:.1f} s, warm "
+                  f"{', '.join(f'{w:.1f}' for w in warm)} s", file=sys.stderr)
+    return result
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--baseline-src", type=Path, help="a baseline checkout's src folder")
+    p.add_argument("--only", choices=sorted(COMMANDS), action="append",
+                   help="measure only these commands (repeatable; default: all)")
+    p.add_argument("--repeat", type=int, default=2, help="warm runs per command")
+    a = p.parse_args()
+    names = a.only or list(COMMANDS)
+    trees = {"this tree": SRC, **({"baseline": a.baseline_src} if a.baseline_src else {})}
+    rows = {label: measure(src, names, a.repeat) for label, src in trees.items()}
+    print(f"{'command':<8} {'tree':<10} {'cold s':>7} {'warm s (median)':>16}")
+    for name in names:
+        for label in trees:
+            cold, warm = rows[label][name]
+            print(f"{name:<8} {label:<10} {cold:>7.1f} {sorted(warm)[len(warm) // 2]:>16.1f}")
+        if a.baseline_src:
+            ratio = (sorted(rows["baseline"][name][1])[len(warm) // 2]
+                     / sorted(rows["this tree"][name][1])[len(warm) // 2])
+            print(f"{name:<8} {'speed-up':<10} {'':>7} {ratio:>15.2f}x")
+
+
+if __name__ == "__main__":
+    main()
