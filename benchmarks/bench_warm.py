@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -72,10 +73,10 @@ def main() -> None:
     for name in names:
         for label in trees:
             cold, warm = rows[label][name]
-            print(f"{name:<8} {label:<10} {cold:>7.1f} {sorted(warm)[len(warm) // 2]:>16.1f}")
+            print(f"{name:<8} {label:<10} {cold:>7.1f} {statistics.median(warm):>16.1f}")
         if a.baseline_src:
-            ratio = (sorted(rows["baseline"][name][1])[len(warm) // 2]
-                     / sorted(rows["this tree"][name][1])[len(warm) // 2])
+            ratio = (statistics.median(rows["baseline"][name][1])
+                     / statistics.median(rows["this tree"][name][1]))
             print(f"{name:<8} {'speed-up':<10} {'':>7} {ratio:>15.2f}x")
 
 
