@@ -8,9 +8,10 @@ cache answered. The first fills the cache; the second must load all but a handfu
 Measured (2-core machine): ``task reach`` compiles 166 programs cold (169 lowered, most of
 them eager operations in the task's construction and post-processing) and 0 warm: the
 solver's progress is reported between compiled chunks of iterations, so no program holds a
-host callback, and ``artmuscle.setup`` caches programs however small or quick. ``demo``
-still compiles one program warm: the adaptive re-check (``simulate._adaptive``), whose
-diffrax solve holds a host callback that JAX's persistent cache refuses.
+host callback, and ``artmuscle.setup`` caches programs however small or quick. The
+adaptive re-check of ``demo`` (``simulate._adaptive``) has no host callback either since its
+intervals run on static local times with ``throw=False``. That the warm process does not
+trace the solver again is ``tests/test_program_store.py``'s.
 """
 
 from __future__ import annotations

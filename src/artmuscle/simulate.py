@@ -29,7 +29,9 @@ import numpy as np
 from jaxtyping import Array, ArrayLike
 
 from artmuscle.controller import Controller, CState
+from artmuscle.errors import SolverError
 from artmuscle.model.arm import Arm
+from artmuscle.program_store import StoredProgram
 
 PlantState = Any
 
@@ -198,38 +200,49 @@ def closed_loop(arm: Arm, controller: Controller, x0: Array, dt_s: ArrayLike,
 
 
 def rollout_adaptive(arm: Arm, x0: Array, pressures_des_pa: Array, dt_s: float, *,
-                     rtol: float = 1e-8, atol: float = 1e-8, max_steps: int = 200_000,
-                     saveat_ts: ArrayLike | None = None) -> Array:
+                     rtol: float = 1e-8, atol: float = 1e-8,
+                     max_steps_per_interval: int = 4096) -> Array:
     """Adaptive (Dopri5 + PID controller) simulation under a held command sequence.
 
-    The command ``pressures_des_pa[k]`` acts on ``[k dt, (k+1) dt)``; the switching instants
-    are passed to the step-size controller as jumps, so the integrator restarts cleanly there.
+    The command ``pressures_des_pa[k]`` acts on ``[k dt, (k+1) dt)``; each interval is one
+    adaptive solve from the state where the last one ended, so the integrator restarts
+    cleanly at every switch. The arm is time-invariant, so every interval runs on the same
+    local times ``[0, dt]``: with those static and no saved times to check, the program has
+    no host callback and is stored across processes (:mod:`artmuscle.program_store`).
 
     Returns:
-        States ``(len(saveat_ts), nx)``, by default at ``dt * arange(N+1)``.
+        States at ``dt * arange(N+1)``, ``(N+1, nx)``.
+
+    Raises:
+        SolverError: an interval needed more than ``max_steps_per_interval`` steps or the
+            step size collapsed (diffrax's result is not successful).
     """
-    n = pressures_des_pa.shape[0]
-    t1 = n * dt_s
-    ts = dt_s * np.arange(n + 1) if saveat_ts is None else np.asarray(saveat_ts)
-    return _adaptive(arm, x0, pressures_des_pa, jnp.asarray(dt_s), jnp.asarray(ts),
-                     float(t1), rtol, atol, max_steps)
+    xs, ok = _adaptive(arm, x0, jnp.asarray(pressures_des_pa), float(dt_s), float(rtol),
+                       float(atol), int(max_steps_per_interval))
+    if not bool(ok):
+        raise SolverError(f"the adaptive integrator failed on an interval of {dt_s:g} s "
+                          f"(rtol {rtol:g}, atol {atol:g}, at most "
+                          f"{max_steps_per_interval} steps each)")
+    return xs
 
 
-@eqx.filter_jit
-def _adaptive(arm, x0, us, dt_s, ts, t1, rtol, atol, max_steps):
-    n = us.shape[0]
+def _adaptive_impl(arm: Arm, x0: Array, us: Array, dt_s: float, rtol: float, atol: float,
+                   max_steps: int) -> tuple[Array, Array]:
+    controller = diffrax.PIDController(rtol=rtol, atol=atol)
 
-    def vector_field(t, x, args):
-        k = jnp.clip(jnp.floor(t / dt_s + 1e-9).astype(int), 0, n - 1)
-        return arm.dynamics(t, x, us[k])
+    def interval(x: Array, u: Array) -> tuple[Array, tuple[Array, Array]]:
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(lambda t, y, args: arm.dynamics(t, y, u)), diffrax.Dopri5(),
+            t0=0.0, t1=dt_s, dt0=dt_s / 4, y0=x, saveat=diffrax.SaveAt(t1=True),
+            stepsize_controller=controller, max_steps=max_steps, throw=False)
+        y = sol.ys[-1]
+        return y, (y, sol.result == diffrax.RESULTS.successful)
 
-    jumps = dt_s * jnp.arange(1, n)
-    controller = diffrax.ClipStepSizeController(
-        diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=jumps)
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(vector_field), diffrax.Dopri5(), t0=0.0, t1=t1, dt0=dt_s / 4, y0=x0,
-        saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps)
-    return sol.ys
+    _, (ys, ok) = jax.lax.scan(interval, x0, us)
+    return jnp.concatenate([x0[None], ys]), jnp.all(ok)
+
+
+_adaptive = StoredProgram(_adaptive_impl, "adaptive-rollout", lambda: (0, 0))
 
 
 def step_commands(pressures_bar: ArrayLike, n_steps: int, dt_s: float,

@@ -159,5 +159,5 @@ def ee_speeds(arm: Arm, xs: Array) -> Array:
 
 
 def throw_distance(task: Task, x: Array) -> float:
-    """Throw distance (m) of the final state ``x`` of a throw task."""
-    return float(ThrowDistance(task.arm, task.shoulder_height_m)(x))
+    """Throw distance (m) of the final state ``x`` of a throw task (ballistic)."""
+    return float(_throw_values(task, x)[0])
