@@ -76,9 +76,13 @@ def test_a_different_structure_is_a_different_program(store, change):
 
 def test_a_wrong_template_or_a_process_bound_static_is_never_stored(store):
     p, y = _Params(jnp.linspace(0.0, 1.0, 5), 2.0), jnp.ones(5)
-    wrong = StoredProgram(_fn, "w", lambda: (0, 0))
+    exports = []
+    wrong = StoredProgram(_fn, "w", lambda: exports.append(1) or (0, 0))
     _same(wrong(p, y), eqx.filter_jit(_fn)(p, y))
     assert wrong.stores == 0 and not list(store.glob("w-*"))
+    tried = len(exports)
+    _same(wrong(p, y), eqx.filter_jit(_fn)(p, y))  # the refusal is remembered: no new try
+    assert len(exports) == tried
 
     class _WithFunction(eqx.Module):
         x: jax.Array

@@ -43,6 +43,8 @@ SUFFIX = ".jaxexport"
 #: (a new version of the package keys every program anew), bytes.
 MAX_STORE_BYTES = 512 * 2**20
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+#: Marks a key whose program jax.export refused or whose output the template misses.
+_UNSTORABLE = object()
 
 
 def program_dir() -> Path | None:
@@ -123,8 +125,8 @@ class StoredProgram:
         if program is None:
             program = self._load_or_store(directory / f"{self._name}-{key}{SUFFIX}", key,
                                           static, dynamic_def, avals)
-            if program is None:
-                return self._jit(*args)
+        if program is _UNSTORABLE:
+            return self._jit(*args)
         out = program(*leaves)
         return jax.tree.unflatten(jax.tree.structure(self._out_template()), out)
 
@@ -141,9 +143,9 @@ class StoredProgram:
                 _touch(path)
             except Exception:  # absent, unreadable or corrupt: store it anew
                 exported = self._store(path, static, dynamic_def, avals)
-            if exported is None:
-                return None
-            program = jax.jit(exported.call)  # one jit: repeated calls skip re-lowering
+            # one jit: repeated calls skip re-lowering; a refusal is remembered, so that the
+            # export is not traced again on every call
+            program = _UNSTORABLE if exported is None else jax.jit(exported.call)
             self._loaded[key] = program
             return program
 
