@@ -60,7 +60,18 @@ def test_run_pi_track_json_and_log(module, tmp_path) -> None:
         pytest.approx(doc["max_pressure_bar"], abs=1e-6)
 
 
-def test_run_replay(module, tmp_path) -> None:
+@pytest.fixture
+def fresh_module():
+    """A module of its own, from rest: a swing left by an earlier test on the shared module
+    can carry the elbow past its safety limit under this replay's strong swing (seen once in
+    CI under load)."""
+    m = SimulatedModule(load_robot("thesis_arm_2dof"), "127.0.0.1", 0).start()
+    yield m
+    m.stop()
+
+
+def test_run_replay(fresh_module, tmp_path) -> None:
+    module = fresh_module
     table = tmp_path / "trajectory.csv"
     table.write_text("t_s,q1_rad,pdes1_bar,pdes2_bar,pdes3_bar,pdes4_bar\n"
                      "0,0,1,1,2.5,0.5\n0.2,0,1,1,0.5,2.5\n0.4,0,,,,\n")
