@@ -228,6 +228,12 @@ def test_quick_numbers_of_the_thesis_rows(quick_run):
     assert demo["late_guess_limited"]["elbow_speed_rad_s"] == pytest.approx(-18.6, abs=1.5)
     assert demo["late_guess_limited"]["elbow_range_rad"][1] < 2.05
     assert demo["late_guess_limited"]["converged"]
+    # from the demo's own guess (0.01 randn bar on near-empty agonists) iLQR finds the
+    # flexion on every seed, 14.0-15.1 rad/s: the thesis's size, not its sign
+    seeds = [demo[f"author_guess_seed{k}"] for k in range(4)]
+    assert [s["elbow_speed_rad_s"] for s in seeds] == pytest.approx([15.12, 13.97, 15.12, 14.54],
+                                                                    abs=0.3)
+    assert all(s["converged"] for s in seeds)
     # 30x the effort weight: the Case II hand speed of the author's model moves by little
     x30 = hand["reruns_case2_m_s"]["author_effort_x30"]
     assert x30 == pytest.approx(5.02, abs=0.2)  # measured 0.4 % below the default weight's

@@ -68,6 +68,22 @@ DELTA_P_DEMO_SUMS_BAR = (3.0, 4.0)
 #: Where the late guess of the delta-P re-run turns from flexing to extending (fraction of T):
 #: the default 0.5 leads iLQR to a flexion there, 0.7 to the extension whip.
 LATE_SWITCH_FRAC = 0.7
+#: The delta-P demo's own initial guess: ``u0 = 0.01 randn`` bar on each joint's agonist (its
+#: antagonist gets the sum minus it), clipped into the box as its box-QP iLQG does; seeds.
+AUTHOR_GUESS_STD_BAR = 0.01
+AUTHOR_GUESS_SEEDS = (0, 1, 2, 3)
+
+
+def _author_guess(task, seed: int):
+    """``task`` started from the delta-P demo's guess: the agonists near empty (the rest
+    command of the Case I map, ``u = P_agonist - sum / 2``, at its lower bound) plus
+    ``AUTHOR_GUESS_STD_BAR`` bar of normal noise (seeded), clipped into the control box."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    lo, hi = np.asarray(task.ocp.u_lower), np.asarray(task.ocp.u_upper)
+    noise = AUTHOR_GUESS_STD_BAR * np.random.default_rng(seed).standard_normal(task.us0.shape)
+    return eqx.tree_at(lambda t: t.us0, task, jnp.asarray(np.clip(lo + noise, lo, hi)))
 
 
 def _delta_p_demo(arm):
@@ -81,20 +97,24 @@ def _delta_p_demo(arm):
 
 def _delta_p_reruns(author, b: Budget) -> dict:
     """The elbow task on the author's delta-P demo model (Case I 3/4 bar, constant wn): from
-    the default guess, from the late guess, and from the late guess inside the joint limits
-    (eq. 4.11 barrier). Per run: elbow speed at T (rad/s), elbow range (rad), solver data.
-    One compiled program for the three (guess and barrier weight are array leaves)."""
+    the default guess, from the late guess, from the late guess inside the joint limits
+    (eq. 4.11 barrier), and from the demo's own guess (:func:`_author_guess`, keys
+    ``author_guess_seed<k>``). Per run: elbow speed at T (rad/s), elbow range (rad), solver
+    data. One compiled program for all (guess and barrier weight are array leaves)."""
     from artmuscle import tasks
 
     demo = _delta_p_demo(author)
-    runs = {"default_guess": (False, 0.5), "late_guess": (False, LATE_SWITCH_FRAC),
-            "late_guess_limited": (True, LATE_SWITCH_FRAC)}
+    runs = {"default_guess": (False, 0.5, None), "late_guess": (False, LATE_SWITCH_FRAC, None),
+            "late_guess_limited": (True, LATE_SWITCH_FRAC, None),
+            **{f"author_guess_seed{k}": (False, 0.5, k) for k in AUTHOR_GUESS_SEEDS}}
     out = {}
-    for key, (limits, switch) in runs.items():
+    for key, (limits, switch, seed) in runs.items():
         task = tasks.max_joint_speed(demo, "co-contraction",
                                      pressure_sum_bar=DELTA_P_DEMO_SUMS_BAR, horizon_s=1.0,
                                      dt_s=b.speed_dt_s, state_limits=limits,
                                      guess_switch_frac=switch)
+        if seed is not None:
+            task = _author_guess(task, seed)
         o, iterations = _solve_in_rounds(task, b.max_iter, LIMITED_ROUNDS)
         q_el = np.asarray(o.solution.xs[:, 1])
         out[key] = {"elbow_speed_rad_s": float(o.solution.xs[-1, 3]),
@@ -119,6 +139,18 @@ def _elbow_why(dq: dict, au, limited, limited_iterations: int, dq_sym: float,
               f"[{dll['elbow_range_rad'][0]:.2f}, {dll['elbow_range_rad'][1]:.2f}] rad, the "
               f"range of Fig. 5.8): the thesis's -15 is the size of the first and the sign "
               f"of the second, and which one a solve finds depends on its guess")
+    author = [demo[f"author_guess_seed{k}"] for k in AUTHOR_GUESS_SEEDS]
+    speeds = [a["elbow_speed_rad_s"] for a in author]
+    flexions = sum(v > 0 for v in speeds)
+    size_err = max(abs(abs(v) / 15.0 - 1.0) for v in speeds)
+    tops = " / ".join(f"{a['elbow_range_rad'][1]:.2f}" for a in author)
+    rerun += (f". Started as the demo starts (u0 = {AUTHOR_GUESS_STD_BAR} randn bar on the "
+              f"agonists, seeds {', '.join(map(str, AUTHOR_GUESS_SEEDS))}), iLQR finds the "
+              f"flexion in {flexions} of {len(speeds)}: "
+              f"{' / '.join(f'{v:+.2f}' for v in speeds)} rad/s, within "
+              f"{100 * size_err:.0f} % of the thesis's 15 rad/s in size (elbow up to "
+              f"{tops} rad): the "
+              f"size is what the author's code finds from its own start, the sign is not")
     if dq["author_code_2dof"] >= 0:
         return (f"the author's model builds the antagonist at eps_max, so the elbow extensor "
                 f"pulls {f2_n:.0f} N at 5 bar with the elbow 0.2 rad extended: the optimum "
@@ -177,7 +209,10 @@ def max_elbow_speed(quick: bool) -> ExperimentOutput:
                            f"{demo['default_guess']['elbow_speed_rad_s']:+.2f} / "
                            f"{demo['late_guess']['elbow_speed_rad_s']:+.2f} rad/s, "
                            f"{demo['late_guess_limited']['elbow_speed_rad_s']:+.2f} inside "
-                           f"the limits"),
+                           f"the limits; from the demo's own guess (seeds "
+                           f"{', '.join(map(str, AUTHOR_GUESS_SEEDS))}): "
+                           + " / ".join(f"{demo[f'author_guess_seed{k}']['elbow_speed_rad_s']:+.2f}"
+                                        for k in AUTHOR_GUESS_SEEDS) + " rad/s"),
         statement_claim("the optimum is an extension whip (negative elbow speed at T)",
                         "about -15 rad/s, i.e. extension (Fig. 5.8)",
                         "; ".join(f"{m}: {v:+.2f} rad/s" for m, v in dq.items())
