@@ -9,7 +9,9 @@ it: ``python -m artmuscle ...`` in a subprocess, nothing imported beforehand.
     python benchmarks/bench_warm.py --baseline-src /tmp/base/src
     python benchmarks/bench_warm.py --only task --repeat 3
 
-The baseline is any checkout's ``src`` (``git archive REV src | tar -x -C /tmp/base``).
+The baseline is any checkout's ``src`` (``git archive REV src | tar -x -C /tmp/base``),
+another environment's interpreter (``--baseline-python /tmp/venv2/bin/python``: the same
+source under other package versions), or both.
 """
 
 from __future__ import annotations
@@ -32,11 +34,11 @@ COMMANDS = {
 }
 
 
-def _run(src: Path, cache: Path, out: Path, args: list[str]) -> float:
+def _run(python: str, src: Path, cache: Path, out: Path, args: list[str]) -> float:
     env = {**os.environ, "PYTHONPATH": str(src), "XDG_CACHE_HOME": str(cache),
            "ARTMUSCLE_COMPILE_CACHE": "1"}
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "artmuscle", *args, "--out", str(out)],
+    r = subprocess.run([python, "-m", "artmuscle", *args, "--out", str(out)],
                        env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if r.returncode != 0:
@@ -44,17 +46,19 @@ def _run(src: Path, cache: Path, out: Path, args: list[str]) -> float:
     return wall
 
 
-def measure(src: Path, names: list[str], repeat: int) -> dict[str, tuple[float, list[float]]]:
-    """``{command: (cold s, [warm s, ...])}`` for the tree at ``src``, from empty caches."""
+def measure(python: str, src: Path, names: list[str],
+            repeat: int) -> dict[str, tuple[float, list[float]]]:
+    """``{command: (cold s, [warm s, ...])}`` for the tree at ``src`` run by ``python``, from
+    empty caches."""
     result = {}
     with tempfile.TemporaryDirectory(prefix="bench_warm_") as tmp:
         cache = Path(tmp) / "cache"
         for name in names:
             out = Path(tmp) / name
-            cold = _run(src, cache, out, COMMANDS[name])
-            warm = [_run(src, cache, out, COMMANDS[name]) for _ in range(repeat)]
+            cold = _run(python, src, cache, out, COMMANDS[name])
+            warm = [_run(python, src, cache, out, COMMANDS[name]) for _ in range(repeat)]
             result[name] = (cold, warm)
-            print(f"  {src}: {name} cold {cold:.1f} s, warm "
+            print(f"  {python} {src}: {name} cold {cold:.1f} s, warm "
                   f"{', '.join(f'{w:.1f}' for w in warm)} s", file=sys.stderr)
     return result
 
@@ -62,19 +66,24 @@ def measure(src: Path, names: list[str], repeat: int) -> dict[str, tuple[float, 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--baseline-src", type=Path, help="a baseline checkout's src folder")
+    p.add_argument("--baseline-python", help="the baseline's interpreter (another venv's "
+                   "bin/python; default: this one)")
     p.add_argument("--only", choices=sorted(COMMANDS), action="append",
                    help="measure only these commands (repeatable; default: all)")
     p.add_argument("--repeat", type=int, default=2, help="warm runs per command")
     a = p.parse_args()
     names = a.only or list(COMMANDS)
-    trees = {"this tree": SRC, **({"baseline": a.baseline_src} if a.baseline_src else {})}
-    rows = {label: measure(src, names, a.repeat) for label, src in trees.items()}
+    trees = {"this tree": (sys.executable, SRC)}
+    if a.baseline_src or a.baseline_python:
+        trees["baseline"] = (a.baseline_python or sys.executable, a.baseline_src or SRC)
+    rows = {label: measure(python, src, names, a.repeat)
+            for label, (python, src) in trees.items()}
     print(f"{'command':<8} {'tree':<10} {'cold s':>7} {'warm s (median)':>16}")
     for name in names:
         for label in trees:
             cold, warm = rows[label][name]
             print(f"{name:<8} {label:<10} {cold:>7.1f} {statistics.median(warm):>16.1f}")
-        if a.baseline_src:
+        if "baseline" in trees:
             ratio = (statistics.median(rows["baseline"][name][1])
                      / statistics.median(rows["this tree"][name][1]))
             print(f"{name:<8} {'speed-up':<10} {'':>7} {ratio:>15.2f}x")
