@@ -120,6 +120,38 @@ def _loop_area(x, y):
     return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
 
 
+@pytest.mark.parametrize("exponent", [1.0, 1.5, 2.0])
+def test_bouc_wen_rate_has_finite_curvature_at_rest(exponent):
+    """Every braid element starts at z = 0 at rest; |z|^nb there differentiated twice was
+    0 * 0^-1 = nan for nb = 1, which stopped the Newton (second-order) iLQR at its first
+    iteration on a robot with hysteresis. Away from 0 the rate and its derivatives are
+    unchanged (finite differences)."""
+    def rate(z, de):
+        return mm.hysteresis_rate(z, de, 0.004, 0.5, exponent)
+
+    hz = jax.hessian(rate, argnums=(0, 1))(0.0, 0.3)
+    assert np.all(np.isfinite(np.asarray(hz)))
+    for z in (-0.6, 0.4):
+        h = 1e-6
+        fd = (float(rate(z + h, 0.3)) - float(rate(z - h, 0.3))) / (2 * h)
+        assert float(jax.grad(rate)(z, 0.3)) == pytest.approx(fd, rel=1e-6)
+        want = 0.3 / 0.004 * (1.0 - abs(z) ** exponent * (0.5 * np.sign(0.3 * z) + 0.5))
+        assert float(rate(z, 0.3)) == pytest.approx(want, rel=1e-12)
+
+
+def test_newton_ilqr_steps_on_the_lab_robot_from_rest():
+    """The regression itself: max-joint-speed (second-order model by default) on the
+    hysteresis robot takes steps instead of stopping at iteration 0 on a nan curvature."""
+    from artmuscle.ocp import ilqr
+    from artmuscle.tasks import make_task
+
+    task = make_task("max-joint-speed", load_robot("thesis_arm_2dof_lab"), horizon_s=0.3)
+    xs = task.ocp.rollout(task.us0)
+    der = ilqr._linearise(task.ocp, xs, task.us0, second_order=True)
+    for name in ("lxx", "lux", "luu"):
+        assert np.all(np.isfinite(np.asarray(getattr(der, name)))), name
+
+
 def test_hysteresis_loop_in_force_against_contraction(arm):
     """The braid friction opens a loop; without it only the small viscous/dynamic loop of a
     20 s cycle remains (it shrinks with the rate, the friction loop does not)."""

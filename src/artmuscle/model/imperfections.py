@@ -50,7 +50,19 @@ def hysteresis_rate(z: ArrayLike, eps_rate: ArrayLike, yield_contraction: ArrayL
     z = jnp.asarray(z)
     de = jnp.asarray(eps_rate)
     shape = beta * jnp.sign(de * z) + (1.0 - beta)
-    return de / yield_contraction * (1.0 - jnp.abs(z) ** exponent * shape)
+    return de / yield_contraction * (1.0 - _abs_power(z, exponent) * shape)
+
+
+def _abs_power(z: Array, exponent: float) -> Array:
+    """``|z|^exponent`` (``exponent >= 1``, static) with finite derivatives of every order at
+    ``z = 0``: ``jnp.abs(z) ** 1.0`` differentiates twice to ``0 * 0^-1 = nan`` there, the
+    state every braid element starts from at rest (iLQR's second-order model, Newton on the
+    max-joint-speed task, died on it at its first iteration)."""
+    a = jnp.abs(z)
+    if exponent == 1.0:
+        return a
+    safe = jnp.where(a > 0.0, a, 1.0)
+    return jnp.where(a > 0.0, safe ** exponent, 0.0)
 
 
 class BraidFriction(eqx.Module):
