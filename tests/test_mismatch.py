@@ -152,6 +152,35 @@ def test_newton_ilqr_steps_on_the_lab_robot_from_rest():
         assert np.all(np.isfinite(np.asarray(getattr(der, name)))), name
 
 
+def test_braid_step_ratio_flags_a_step_that_cannot_resolve_the_braid(capsys):
+    """``TaskOutcome.braid_step_ratio``: ``dt`` times ``nb |deps/dt| / eps_y`` at its largest
+    along the motion (by hand here); None without braid; the CLI warns above RK4's limit."""
+    from types import SimpleNamespace
+
+    from artmuscle.cli.task import _warn_unresolved_braid
+    from artmuscle.tasks import make_task
+    from artmuscle.tasks.run import RK4_STABILITY_LIMIT, TaskOutcome
+
+    lab = load_robot("thesis_arm_2dof_lab")
+    task = make_task("max-joint-speed", lab, horizon_s=0.3)
+    xs = task.ocp.rollout(task.us0)
+    out = TaskOutcome(task, SimpleNamespace(xs=xs), None, None, None)
+    braid = lab.imperfections.braid
+    n = lab.n_joints
+    by_hand = max(float(braid.exponent * abs(r) / braid.yield_contraction[i])
+                  for x in np.asarray(xs)
+                  for i, r in enumerate(np.asarray(lab.contraction_rates(x[:n], x[n:2 * n]))))
+    assert out.braid_step_ratio() == pytest.approx(float(task.ocp.dt_s) * by_hand, rel=1e-9)
+    plain = make_task("max-joint-speed", load_robot("thesis_arm_2dof"), horizon_s=0.3)
+    assert TaskOutcome(plain, SimpleNamespace(xs=xs[:, :12]), None, None,
+                       None).braid_step_ratio() is None
+    _warn_unresolved_braid({"braid_step_ratio": 2 * RK4_STABILITY_LIMIT, "dt_s": 0.01})
+    assert "--dt-s <= 0.005" in " ".join(capsys.readouterr().err.split())
+    _warn_unresolved_braid({"braid_step_ratio": 0.5 * RK4_STABILITY_LIMIT, "dt_s": 0.01})
+    _warn_unresolved_braid({"braid_step_ratio": None, "dt_s": 0.01})
+    assert capsys.readouterr().err == ""
+
+
 def test_hysteresis_loop_in_force_against_contraction(arm):
     """The braid friction opens a loop; without it only the small viscous/dynamic loop of a
     20 s cycle remains (it shrinks with the rate, the friction loop does not)."""

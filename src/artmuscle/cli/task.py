@@ -190,12 +190,29 @@ def task(
         if not doc["converged"]:
             err_console.print(f"[yellow]not converged:[/] {doc['message']} (results written "
                               "anyway)")
+        _warn_unresolved_braid(doc)
         if json_out:
             emit_json(doc)
         else:
             _print_summary(doc)
 
     run_command(job)
+
+
+def _warn_unresolved_braid(doc: dict) -> None:
+    """A stderr warning where the step does not resolve the braid hysteresis on the motion
+    found (``braid_step_ratio`` over RK4's stability limit; docs/identification.md)."""
+    from artmuscle.tasks.run import RK4_STABILITY_LIMIT
+
+    ratio = doc.get("braid_step_ratio")
+    if ratio is not None and ratio > RK4_STABILITY_LIMIT:
+        dt_ok = doc["dt_s"] * RK4_STABILITY_LIMIT / ratio
+        err_console.print(
+            f"[yellow]warning:[/] the braid hysteresis is stiff on this motion: dt x its "
+            f"largest rate = {ratio:.3g} > {RK4_STABILITY_LIMIT} (RK4's stability limit), so "
+            f"--dt-s {doc['dt_s']:g} does not resolve it and the solve may stall where a "
+            f"finer step would not; this motion needs --dt-s <= {dt_ok:.2g} (a faster one "
+            "found there needs less)")
 
 
 def _print_summary(doc: dict) -> None:

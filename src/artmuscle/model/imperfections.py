@@ -106,6 +106,14 @@ class BraidFriction(eqx.Module):
         """``dz/dt`` ``(2n,)``, 1/s, for the contraction rates ``(2n,)``, 1/s."""
         return hysteresis_rate(z, eps_rate, self.yield_contraction, self.beta, self.exponent)
 
+    def rate_constant_1_s(self, eps_rate: Array) -> Array:
+        """The braid states' largest decay rate ``nb |deps/dt| / eps_y`` ``(..., 2n)``, 1/s,
+        at contraction rates ``eps_rate`` ``(..., 2n)``, 1/s: a bound on ``|d(dz/dt)/dz|``.
+        An explicit step ``h`` resolves ``z`` only while ``h`` times it stays below the
+        method's stability limit (RK4: 2.785); a small ``eps_y`` makes ``z`` stiff on a fast
+        motion."""
+        return self.exponent * jnp.abs(eps_rate) / self.yield_contraction
+
 
 class Imperfections(eqx.Module):
     """The optional elements of :class:`~artmuscle.model.arm.Arm` (module docstring).

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import jax
 import numpy as np
 from jaxtyping import Array
 
@@ -26,6 +27,10 @@ from artmuscle.tasks.metrics import (
 )
 from artmuscle.tasks.problems import Task, split_damping
 from artmuscle.tasks.registry import definition
+
+#: RK4's stability limit on the real axis, ``|h lambda|`` (the braid check of
+#: :meth:`TaskOutcome.braid_step_ratio`).
+RK4_STABILITY_LIMIT = 2.785
 
 #: Step sizes per line-search round where the tasks use the split step (7-DoF): a vmapped
 #: round of 4 forward passes costs 1.15x one there (48 vs 42 ms, one run; ``ilqr.solve``).
@@ -66,6 +71,21 @@ class TaskOutcome:
         """Largest excursion of any joint beyond its limits over the motion, rad (0 inside)."""
         return limit_violation_rad(self.task, self.solution.xs)
 
+    def braid_step_ratio(self) -> float | None:
+        """``dt`` times the braid states' largest rate constant along the motion
+        (:meth:`~artmuscle.model.imperfections.BraidFriction.rate_constant_1_s`), or ``None``
+        for an arm without braid hysteresis. Above :data:`RK4_STABILITY_LIMIT` the task's RK4
+        step does not resolve ``z`` on this motion: its derivatives are then noise, and
+        iLQR stalls at a point that moves with ``dt`` (``--dt-s``)."""
+        arm = self.task.arm
+        braid = None if arm.imperfections is None else arm.imperfections.braid
+        if braid is None:
+            return None
+        n, xs = arm.n_joints, self.solution.xs
+        rates = jax.vmap(arm.contraction_rates)(xs[:, :n], xs[:, n:2 * n])
+        return float(self.task.ocp.dt_s) * float(np.max(np.asarray(
+            braid.rate_constant_1_s(rates))))
+
     def summary(self) -> dict:
         """The CLI's JSON document (contract keys first, then extras)."""
         sol, arm = self.solution, self.task.arm
@@ -100,6 +120,7 @@ class TaskOutcome:
             "max_stiffness_nm_rad": np.asarray(self.stiffness.full).max(axis=0).tolist(),
             "mean_stiffness_nm_rad": np.asarray(self.stiffness.full).mean(axis=0).tolist(),
             "peak_ee_speed_m_s": float(self.ee_speed_m_s.max()),
+            "braid_step_ratio": self.braid_step_ratio(),
         })
         doc.update(self.extra)
         return doc
