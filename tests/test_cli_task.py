@@ -22,6 +22,7 @@ def test_task_json_files_and_unconverged_run_still_writes(tmp_path):
     doc = json.loads(r.stdout)
     assert set(doc) >= KEYS
     assert doc["task"] == "max-joint-speed" and doc["case"] == "independent"
+    assert doc["substeps"] == 1 and doc["braid_step_ratio"] is None  # no braid on this arm
     assert len(doc["q_final_rad"]) == 2 and len(doc["dq_final_rad_s"]) == 2
     assert doc["converged"] is False  # two iterations are not enough
     assert 0.0 <= doc["min_pressure_bar"] <= doc["max_pressure_bar"] <= 5.0
@@ -38,6 +39,7 @@ def test_task_json_files_and_unconverged_run_still_writes(tmp_path):
      "--pressure-sum-bar"),
     (["task", "reach", "--case", "sideways"], "--case"),
     (["task", "throw", "--compare-pi"], "--compare-pi"),
+    (["task", "max-joint-speed", "--substeps", "0"], "--substeps must lie in [1, 100]"),
 ])
 def test_task_bad_input_exits_2(args, needle, tmp_path):
     r = runner.invoke(app, [*args, "--out", str(tmp_path)])

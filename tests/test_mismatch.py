@@ -159,6 +159,7 @@ def test_braid_step_ratio_flags_a_step_that_cannot_resolve_the_braid(capsys):
 
     from artmuscle.cli.task import _warn_unresolved_braid
     from artmuscle.tasks import make_task
+    from artmuscle.tasks.problems import with_substeps
     from artmuscle.tasks.run import RK4_STABILITY_LIMIT, TaskOutcome
 
     lab = load_robot("thesis_arm_2dof_lab")
@@ -171,14 +172,40 @@ def test_braid_step_ratio_flags_a_step_that_cannot_resolve_the_braid(capsys):
                   for x in np.asarray(xs)
                   for i, r in enumerate(np.asarray(lab.contraction_rates(x[:n], x[n:2 * n]))))
     assert out.braid_step_ratio() == pytest.approx(float(task.ocp.dt_s) * by_hand, rel=1e-9)
+    # four RK4 steps per knot: the same motion, a quarter of the ratio
+    quarter = TaskOutcome(with_substeps(task, 4), SimpleNamespace(xs=xs), None, None, None)
+    assert quarter.braid_step_ratio() == pytest.approx(out.braid_step_ratio() / 4, rel=1e-12)
     plain = make_task("max-joint-speed", load_robot("thesis_arm_2dof"), horizon_s=0.3)
     assert TaskOutcome(plain, SimpleNamespace(xs=xs[:, :12]), None, None,
                        None).braid_step_ratio() is None
-    _warn_unresolved_braid({"braid_step_ratio": 2 * RK4_STABILITY_LIMIT, "dt_s": 0.01})
-    assert "--dt-s <= 0.005" in " ".join(capsys.readouterr().err.split())
+    _warn_unresolved_braid({"braid_step_ratio": 2.5 * RK4_STABILITY_LIMIT, "dt_s": 0.01,
+                            "substeps": 2})
+    assert "needs --substeps 5 " in " ".join(capsys.readouterr().err.split())
     _warn_unresolved_braid({"braid_step_ratio": 0.5 * RK4_STABILITY_LIMIT, "dt_s": 0.01})
     _warn_unresolved_braid({"braid_step_ratio": None, "dt_s": 0.01})
     assert capsys.readouterr().err == ""
+
+
+def test_with_substeps_keeps_the_knots_and_converges_to_the_fine_step():
+    """``with_substeps``: 1 is the task itself; more RK4 steps per knot approach a fine
+    reference rollout (the lab robot's braid, whose 10 ms step is over RK4's limit on a fast
+    motion); knots, dt and the split-step flag are kept; a bad count is an InputError."""
+    from artmuscle.tasks import make_task
+    from artmuscle.tasks.problems import with_substeps
+
+    task = make_task("max-joint-speed", load_robot("thesis_arm_2dof_lab"), horizon_s=0.3)
+    xs1 = np.asarray(task.ocp.rollout(task.us0))
+    assert np.array_equal(np.asarray(with_substeps(task, 1).ocp.rollout(task.us0)), xs1)
+    ref = np.asarray(with_substeps(task, 64).ocp.rollout(task.us0))
+    errs = [np.max(np.abs(np.asarray(with_substeps(task, k).ocp.rollout(task.us0))[:, :4]
+                          - ref[:, :4])) for k in (1, 4, 16)]
+    assert errs[0] > errs[1] > errs[2]
+    four = with_substeps(task, 4).ocp
+    assert (four.N, float(four.dt_s), four.dynamics.substeps) == (task.ocp.N,
+                                                                   float(task.ocp.dt_s), 4)
+    assert four.dynamics.implicit_damping == task.ocp.dynamics.implicit_damping
+    with pytest.raises(InputError, match="--substeps"):
+        with_substeps(task, 0)
 
 
 def test_hysteresis_loop_in_force_against_contraction(arm):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +134,10 @@ def task(
     load_kg: float = typer.Option(None, "--load-kg", help="End-effector load, kg."),
     horizon_s: float = typer.Option(None, "--horizon-s", help="Horizon T, s."),
     dt_s: float = typer.Option(None, "--dt-s", help="Discretisation step, s."),
+    substeps: int = typer.Option(1, "--substeps",
+                                 help="RK4 steps per discretisation step (1-100): resolves a "
+                                      "stiff model (a braid element the summary's "
+                                      "braid_step_ratio flags) without more knots."),
     seed: int = typer.Option(0, "--seed", help="Seed of the symmetry-breaking initial guess."),
     max_iter: int = typer.Option(200, "--max-iter", help="iLQR iteration budget."),
     compare_pi: bool = typer.Option(False, "--compare-pi",
@@ -157,15 +162,19 @@ def task(
     """Solve a thesis task by box-constrained iLQR; write summary.json, trajectory.csv, plots."""
 
     def job() -> None:
+        from artmuscle.tasks.problems import with_substeps
         from artmuscle.tasks.run import solve_task
 
         check_range("--max-iter", max_iter, 1, 10000)
+        check_range("--substeps", substeps, 1, 100)
         if compare_pi and "--compare-pi" not in registry.definition(name).cli_flags:
             raise InputError(f"--compare-pi applies to the {_takers('--compare-pi')} task "
                              "only")
         t = _build_task(name, robot, case, pressure_sum_bar, load_kg, horizon_s, dt_s, seed,
                         state_limits=not no_state_limits, floor_m=floor_m,
                         distance_formula=distance_formula)
+        if substeps != 1:
+            t = with_substeps(t, substeps)
         out_dir = prepare_out(out or Path("out") / name)
         with IterationProgress(max_iter, f"{name} ({case})") as bar:
             outcome = solve_task(t, seed=seed, max_iter=max_iter, callback=bar)
@@ -206,18 +215,17 @@ def _warn_unresolved_braid(doc: dict) -> None:
 
     ratio = doc.get("braid_step_ratio")
     if ratio is not None and ratio > RK4_STABILITY_LIMIT:
-        dt_ok = doc["dt_s"] * RK4_STABILITY_LIMIT / ratio
+        substeps = doc.get("substeps", 1)
+        need = math.ceil(substeps * ratio / RK4_STABILITY_LIMIT)
         err_console.print(
-            f"[yellow]warning:[/] the braid hysteresis is stiff on this motion: dt x its "
-            f"largest rate = {ratio:.3g} > {RK4_STABILITY_LIMIT} (RK4's stability limit), so "
-            f"--dt-s {doc['dt_s']:g} does not resolve it and the solve may stall where a "
-            f"finer step would not; this motion needs --dt-s <= {dt_ok:.2g} (a faster one "
-            "found there needs less)")
+            f"[yellow]warning:[/] the braid hysteresis is stiff on this motion: the RK4 step "
+            f"x its largest rate = {ratio:.3g} > {RK4_STABILITY_LIMIT} (RK4's stability "
+            f"limit), so --dt-s {doc['dt_s']:g} with --substeps {substeps} does not resolve "
+            f"it and the solve may stall where a finer step would not; this motion needs "
+            f"--substeps {need} (or more: a faster motion found then needs more)")
 
 
 def _print_summary(doc: dict) -> None:
-    import math
-
     t = Table(title=f"{doc['task']} ({doc['case']}) on {doc['robot']}")
     t.add_column("quantity")
     t.add_column("value", justify="right")

@@ -276,6 +276,18 @@ def _problem(plant: ControlledArm, running: WeightedSum, terminal: WeightedSum, 
 SPLIT_DAMPING_ABOVE = (2, 0.005)
 
 
+def with_substeps(task: Task, substeps: int) -> Task:
+    """``task`` with ``substeps`` RK4 steps per knot (static): the same knots, controls and
+    costs, each step ``dt_s / substeps`` (the split step kept where the task uses it). For a
+    model stiffer than the knot spacing allows, e.g. a braid element that
+    ``TaskOutcome.braid_step_ratio`` flags, without the cost of more knots."""
+    substeps = int(check_range("--substeps", substeps, 1, 100))
+    old = task.ocp.dynamics
+    step = RK4Discretisation(old.continuous, old.dt_s, substeps=substeps,
+                             implicit_damping=old.implicit_damping)
+    return eqx.tree_at(lambda t: t.ocp.dynamics, task, step)
+
+
 def split_damping(arm: Arm, dt_s: float) -> bool:
     """Whether the tasks on ``arm`` at step ``dt_s`` (s) use the split step (static)."""
     return arm.n_joints > SPLIT_DAMPING_ABOVE[0] and dt_s > SPLIT_DAMPING_ABOVE[1] + 1e-12

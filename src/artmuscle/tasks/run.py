@@ -72,19 +72,22 @@ class TaskOutcome:
         return limit_violation_rad(self.task, self.solution.xs)
 
     def braid_step_ratio(self) -> float | None:
-        """``dt`` times the braid states' largest rate constant along the motion
-        (:meth:`~artmuscle.model.imperfections.BraidFriction.rate_constant_1_s`), or ``None``
-        for an arm without braid hysteresis. Above :data:`RK4_STABILITY_LIMIT` the task's RK4
-        step does not resolve ``z`` on this motion: its derivatives are then noise, and
-        iLQR stalls at a point that moves with ``dt`` (``--dt-s``)."""
+        """The RK4 step (:meth:`rk4_step_s`) times the braid states' largest rate constant
+        along the motion (``BraidFriction.rate_constant_1_s``), or ``None`` for an arm
+        without braid hysteresis. Above :data:`RK4_STABILITY_LIMIT` the step does not
+        resolve ``z`` on this motion: its derivatives are then noise, and iLQR stalls at a
+        point that moves with the step (``--dt-s``, ``--substeps``)."""
         arm = self.task.arm
         braid = None if arm.imperfections is None else arm.imperfections.braid
         if braid is None:
             return None
         n, xs = arm.n_joints, self.solution.xs
         rates = jax.vmap(arm.contraction_rates)(xs[:, :n], xs[:, n:2 * n])
-        return float(self.task.ocp.dt_s) * float(np.max(np.asarray(
-            braid.rate_constant_1_s(rates))))
+        return self.rk4_step_s() * float(np.max(np.asarray(braid.rate_constant_1_s(rates))))
+
+    def rk4_step_s(self) -> float:
+        """The RK4 step of the task's discretisation, s: ``dt_s / substeps``."""
+        return float(self.task.ocp.dt_s) / getattr(self.task.ocp.dynamics, "substeps", 1)
 
     def summary(self) -> dict:
         """The CLI's JSON document (contract keys first, then extras)."""
@@ -120,6 +123,7 @@ class TaskOutcome:
             "max_stiffness_nm_rad": np.asarray(self.stiffness.full).max(axis=0).tolist(),
             "mean_stiffness_nm_rad": np.asarray(self.stiffness.full).mean(axis=0).tolist(),
             "peak_ee_speed_m_s": float(self.ee_speed_m_s.max()),
+            "substeps": int(getattr(self.task.ocp.dynamics, "substeps", 1)),
             "braid_step_ratio": self.braid_step_ratio(),
         })
         doc.update(self.extra)
