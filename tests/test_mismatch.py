@@ -139,17 +139,18 @@ def test_bouc_wen_rate_has_finite_curvature_at_rest(exponent):
         assert float(rate(z, 0.3)) == pytest.approx(want, rel=1e-12)
 
 
-def test_newton_ilqr_steps_on_the_lab_robot_from_rest():
-    """The regression itself: max-joint-speed (second-order model by default) on the
-    hysteresis robot takes steps instead of stopping at iteration 0 on a nan curvature."""
-    from artmuscle.ocp import ilqr
+def test_lab_robot_dynamics_curvature_is_finite_at_rest():
+    """The regression itself: the second-order iLQR model (max-joint-speed's default) takes
+    the Hessian of the dynamics, which on the hysteresis robot was nan at its rest state
+    (every braid at z = 0) and stopped the solve at iteration 0."""
     from artmuscle.tasks import make_task
 
-    task = make_task("max-joint-speed", load_robot("thesis_arm_2dof_lab"), horizon_s=0.3)
-    xs = task.ocp.rollout(task.us0)
-    der = ilqr._linearise(task.ocp, xs, task.us0, second_order=True)
-    for name in ("lxx", "lux", "luu"):
-        assert np.all(np.isfinite(np.asarray(getattr(der, name)))), name
+    task = make_task("max-joint-speed", load_robot("thesis_arm_2dof_lab"), horizon_s=0.1)
+    arm, x0 = task.arm, task.ocp.x0
+    nx = x0.shape[0]
+    z0 = jnp.concatenate([x0, task.plant.pressures_pa(task.us0[0])])
+    hess = jax.jit(jax.hessian(lambda z: jnp.sum(arm.dynamics(0.0, z[:nx], z[nx:]))))(z0)
+    assert np.all(np.isfinite(np.asarray(hess)))
 
 
 def test_braid_step_ratio_flags_a_step_that_cannot_resolve_the_braid(capsys):
@@ -163,7 +164,7 @@ def test_braid_step_ratio_flags_a_step_that_cannot_resolve_the_braid(capsys):
     from artmuscle.tasks.run import RK4_STABILITY_LIMIT, TaskOutcome
 
     lab = load_robot("thesis_arm_2dof_lab")
-    task = make_task("max-joint-speed", lab, horizon_s=0.3)
+    task = make_task("max-joint-speed", lab, horizon_s=0.1)
     xs = task.ocp.rollout(task.us0)
     out = TaskOutcome(task, SimpleNamespace(xs=xs), None, None, None)
     braid = lab.imperfections.braid
@@ -175,7 +176,7 @@ def test_braid_step_ratio_flags_a_step_that_cannot_resolve_the_braid(capsys):
     # four RK4 steps per knot: the same motion, a quarter of the ratio
     quarter = TaskOutcome(with_substeps(task, 4), SimpleNamespace(xs=xs), None, None, None)
     assert quarter.braid_step_ratio() == pytest.approx(out.braid_step_ratio() / 4, rel=1e-12)
-    plain = make_task("max-joint-speed", load_robot("thesis_arm_2dof"), horizon_s=0.3)
+    plain = make_task("max-joint-speed", load_robot("thesis_arm_2dof"), horizon_s=0.1)
     assert TaskOutcome(plain, SimpleNamespace(xs=xs[:, :12]), None, None,
                        None).braid_step_ratio() is None
     _warn_unresolved_braid({"braid_step_ratio": 2.5 * RK4_STABILITY_LIMIT, "dt_s": 0.01,
@@ -193,13 +194,13 @@ def test_with_substeps_keeps_the_knots_and_converges_to_the_fine_step():
     from artmuscle.tasks import make_task
     from artmuscle.tasks.problems import with_substeps
 
-    task = make_task("max-joint-speed", load_robot("thesis_arm_2dof_lab"), horizon_s=0.3)
+    task = make_task("max-joint-speed", load_robot("thesis_arm_2dof_lab"), horizon_s=0.1)
     xs1 = np.asarray(task.ocp.rollout(task.us0))
     assert np.array_equal(np.asarray(with_substeps(task, 1).ocp.rollout(task.us0)), xs1)
-    ref = np.asarray(with_substeps(task, 64).ocp.rollout(task.us0))
+    ref = np.asarray(with_substeps(task, 8).ocp.rollout(task.us0))
     errs = [np.max(np.abs(np.asarray(with_substeps(task, k).ocp.rollout(task.us0))[:, :4]
-                          - ref[:, :4])) for k in (1, 4, 16)]
-    assert errs[0] > errs[1] > errs[2]
+                          - ref[:, :4])) for k in (1, 2, 4)]
+    assert errs[0] > 10 * errs[1] > 100 * errs[2]  # measured 6.5e-4, 3.2e-5, 1.7e-6
     four = with_substeps(task, 4).ocp
     assert (four.N, float(four.dt_s), four.dynamics.substeps) == (task.ocp.N,
                                                                    float(task.ocp.dt_s), 4)

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from artmuscle.errors import InputError, check_range
+from artmuscle.errors import ConfigError, InputError, check_range
 from artmuscle.model.arm import Arm, inverse_statics, static_equilibrium
 from artmuscle.model.joint import CoContraction, Independent, InputMap
 from artmuscle.ocp import (
@@ -283,6 +283,9 @@ def with_substeps(task: Task, substeps: int) -> Task:
     ``TaskOutcome.braid_step_ratio`` flags, without the cost of more knots."""
     substeps = int(check_range("--substeps", substeps, 1, 100))
     old = task.ocp.dynamics
+    if not isinstance(old, RK4Discretisation):
+        raise ConfigError(f"with_substeps needs a task discretised by RK4Discretisation; got "
+                          f"{type(old).__name__}")
     step = RK4Discretisation(old.continuous, old.dt_s, substeps=substeps,
                              implicit_damping=old.implicit_damping)
     return eqx.tree_at(lambda t: t.ocp.dynamics, task, step)
