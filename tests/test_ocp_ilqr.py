@@ -207,7 +207,9 @@ def test_gains_are_zero_on_clamped_controls(pendulum_solution):
     assert np.abs(K[~(at_lo | at_hi)[:, 0]]).max() > 0.0
 
 
-def test_no_recompile_for_new_x0_us0_or_rebuilt_problem(pendulum_solution):
+def test_no_recompile_for_new_x0_us0_budget_or_rebuilt_problem(pendulum_solution):
+    """A new start, guess, rebuilt problem or iteration budget (up to 255: one history
+    length) reuses the compiled solver; the records stay as long as the budget."""
     ocp, _ = pendulum_solution
     # warm up here: the suite may clear JAX's caches between tests (conftest.py), which
     # drops the fixture's compiled solve
@@ -217,9 +219,16 @@ def test_no_recompile_for_new_x0_us0_or_rebuilt_problem(pendulum_solution):
     s2 = ilqr.solve(ocp2, 0.3 * jnp.ones((ocp.N, 1)), max_iter=200)
     s3 = ilqr.solve(_pendulum_problem(x0=(-0.1, 0.0), torque_nm=2.4),
                     -0.4 * jnp.ones((ocp.N, 1)), max_iter=200)
+    s4 = ilqr.solve(ocp2, 0.3 * jnp.ones((ocp.N, 1)), max_iter=3)
     assert eqx.debug.get_num_traces(ilqr._run_chunk) == before
-    assert float(s2.compile_time_s) < 0.5 and float(s3.compile_time_s) < 0.5
-    assert np.isfinite(float(s2.cost)) and np.isfinite(float(s3.cost))
+    for s in (s2, s3, s4):
+        assert float(s.compile_time_s) < 0.5 and np.isfinite(float(s.cost))
+    assert int(s4.iterations) == 3 and not bool(s4.converged)
+    assert s4.cost_history.shape == s4.alpha_history.shape == (4,)
+    assert s2.cost_history.shape == (201,)
+    np.testing.assert_array_equal(s4.cost_history, s2.cost_history[:4])  # the same steps
+    assert ilqr.history_length_for(200) == ilqr.history_length_for(3) == 256
+    assert ilqr.history_length_for(255) == 256 and ilqr.history_length_for(256) == 512
 
 
 def test_callback_streams_every_iteration_in_order():

@@ -70,11 +70,13 @@ ProgressCallback = Callable[[int, float, float, float], None]
 class ILQRSettings(eqx.Module):
     """Options of the iLQR iteration (see :func:`solve` for their meaning).
 
-    Counts and the regularisation kind are static (changing them recompiles); the numeric
-    tolerances and the ``mu`` schedule are array leaves (changing them does not).
+    The QP's counts, the history length and the regularisation kind are static (changing
+    them recompiles); ``max_iter``, the numeric tolerances and the ``mu`` schedule are array
+    leaves (changing them does not).
     """
 
-    max_iter: int = eqx.field(static=True)
+    max_iter: Array
+    history_length: int = eqx.field(static=True)
     qp_iters: int = eqx.field(static=True)
     qp_line_search: int = eqx.field(static=True)
     regularisation: str = eqx.field(static=True)
@@ -97,8 +99,14 @@ class ILQRSettings(eqx.Module):
                  alphas: ArrayLike | None = None, qp_iters: int = 6,
                  qp_line_search: int = 12, regularisation: str = "control",
                  relinearise_last: bool = True, second_order: bool = False,
-                 line_search_batch: int = 1):
-        self.max_iter = int(check_range("max_iter", max_iter, 0, None))
+                 line_search_batch: int = 1, history_length: int | None = None):
+        max_iter = int(check_range("max_iter", max_iter, 0, None))
+        self.max_iter = jax.device_put(np.int32(max_iter))  # no eager program
+        # the cost / mu / alpha records' length: max_iter + 1 by default; :func:`solve`
+        # rounds it up (:func:`history_length_for`) so that one program serves any budget
+        self.history_length = int(check_range(
+            "history_length", max_iter + 1 if history_length is None else history_length,
+            max_iter + 1, None))
         self.qp_iters = int(check_range("qp_iters", qp_iters, 1, None))
         self.qp_line_search = int(check_range("qp_line_search", qp_line_search, 1, None))
         if regularisation not in ("control", "state"):
@@ -478,7 +486,7 @@ def _zero_backward(N: int, nx: int, nu: int) -> _Backward:
 def _initial_state(ocp: OptimalControlProblem, us0: Array, st: ILQRSettings) -> _State:
     """The iteration's state at the (clipped) guess, before its first linearisation."""
     N, nx, nu = ocp.N, ocp.nx, ocp.nu
-    n_hist = st.max_iter + 1
+    n_hist = st.history_length
     dtype = ocp.x0.dtype
     us0 = ocp.clip(jnp.asarray(us0, dtype=dtype))
     xs0 = ocp.rollout(us0)
@@ -709,7 +717,8 @@ def _run_driver(ocp: OptimalControlProblem, us0: np.ndarray, st: ILQRSettings,
     the host round-trips (one per chunk) cost well under 1 % of the solve.
     """
     s = _start_jit(ocp, us0, st)
-    chunk = st.max_iter + 1 if callback is None else PROGRESS_CHUNK  # + 1: the first call
+    max_iter = int(st.max_iter)
+    chunk = max_iter + 1 if callback is None else PROGRESS_CHUNK  # + 1: the first call
     reported = -1
     while True:
         t_chunk = time.perf_counter()
@@ -721,7 +730,7 @@ def _run_driver(ocp: OptimalControlProblem, us0: np.ndarray, st: ILQRSettings,
         # the rate of the last chunk (the first one's includes its compile: it only errs short)
         per_it = (time.perf_counter() - t_chunk) / chunk
         chunk = int(np.clip(PROGRESS_PERIOD_S / max(per_it, 1e-9), PROGRESS_CHUNK,
-                            st.max_iter + 1))
+                            max_iter + 1))
     return jax.block_until_ready(_finish_jit(s, st))
 
 
@@ -735,6 +744,17 @@ def _report(callback: ProgressCallback, s: _State, reported: int) -> int:
     for i in range(reported + 1, it + 1):
         callback(i, float(cost[i]), float(mu[i]), 0.0 if i == 0 else float(alpha[i]))
     return it
+
+
+#: The shortest history :func:`solve` compiles: every budget up to ``MIN_HISTORY - 1``
+#: iterations runs the same programs (a new ``--max-iter`` compiles nothing).
+MIN_HISTORY = 256
+
+
+def history_length_for(max_iter: int) -> int:
+    """The history length :func:`solve` compiles for ``max_iter``: ``max_iter + 1`` rounded
+    up to a power of two, at least :data:`MIN_HISTORY`."""
+    return max(MIN_HISTORY, 1 << int(max_iter).bit_length())
 
 
 def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter: int = 100,
@@ -752,7 +772,8 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
         ocp: the problem.
         us0: initial guess ``(N, nu)`` (clipped to the box); default :func:`default_guess`.
             Symmetric problems need a symmetry-breaking guess.
-        max_iter: maximum number of iterations (static: sets the history length).
+        max_iter: maximum number of iterations (not static: budgets up to 255 share one
+            compiled program, see :func:`history_length_for`).
         tol, atol: stop when the expected improvement of a full step is
             ``<= tol |J| + atol`` (and ``mu <= mu_converged``).
         mu0, mu_min, mu_max, mu_factor: Levenberg-Marquardt regularisation: initial value,
@@ -794,7 +815,8 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
                             mu_max=mu_max, mu_factor=mu_factor, mu_converged=mu_converged,
                             z_min=z_min, alphas=alphas, qp_iters=qp_iters,
                             regularisation=regularisation, second_order=second_order,
-                            line_search_batch=line_search_batch)
+                            line_search_batch=line_search_batch,
+                            history_length=history_length_for(max_iter))
     if us0 is None:
         us0 = default_guess(ocp)
     us0 = np.asarray(us0, dtype=ocp.x0.dtype)  # checked on the host: no eager programs
@@ -807,8 +829,13 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
         sol = _run_driver(ocp, us0, settings, callback)
         wall = time.perf_counter() - t0
     compile_s = min(clock.total_s, wall)
-    sol = eqx.tree_at(lambda s: (s.compile_time_s, s.solve_time_s), sol,
-                      (jnp.asarray(compile_s), jnp.asarray(wall - compile_s)))
+    n = max_iter + 1  # the records as long as the budget (host slices: no eager programs)
+    sol = eqx.tree_at(
+        lambda s: (s.compile_time_s, s.solve_time_s, s.cost_history, s.mu_history,
+                   s.mu_factor_history, s.alpha_history), sol,
+        (jnp.asarray(compile_s), jnp.asarray(wall - compile_s),
+         *(jax.device_put(np.asarray(h)[:n]) for h in (sol.cost_history, sol.mu_history,
+                                                    sol.mu_factor_history, sol.alpha_history))))
     if throw and not bool(sol.converged):
         raise SolverError(f"{sol.message} (iterations={int(sol.iterations)}, "
                           f"cost={float(sol.cost):.6g})")

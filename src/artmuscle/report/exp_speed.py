@@ -36,9 +36,10 @@ def _with_rest_contractions(arm, eps0: float):
 
 
 #: Rounds of the elbow re-solve with the joint-limit barrier: each round restarts iLQR from the
-#: last round's controls with the mode's ``max_iter`` (the history length is static, so a
-#: larger budget would be a second compiled program); it converges in about 75 iterations
-#: (measured on author_code_2dof), 3 rounds in quick mode.
+#: last round's controls with the mode's ``max_iter``; it converges in about 75 iterations
+#: (measured on author_code_2dof), 3 rounds in quick mode. (Written when the history length
+#: followed ``max_iter``; since ``ilqr.history_length_for`` a single larger budget would share
+#: the program too. The rounds are kept: the report's pinned rows were measured with them.)
 LIMITED_ROUNDS = 4
 
 
