@@ -156,10 +156,12 @@ def test_commands_stay_in_bounds_on_a_severe_plant(solved):
         us = np.asarray(tr.us)
         assert np.all(np.isfinite(us)), kind
         assert us.min() >= float(lo[0]) and us.max() <= float(hi[0]), kind
-        # the controller itself clamps (the loop's clip is a second line of defence)
+        # the controller itself clamps (the loop's clip is a second line of defence); one
+        # compiled tick (called eagerly, its parts compiled one by one: 43 s more of CI)
         ys = np.asarray(tr.ys[0])
         cs = ctrl.init(task.ocp.x0)
-        u, _ = ctrl(jnp.asarray(0.0), jnp.asarray(ys[0]) * 3.0, cs)
+        u, _ = eqx.filter_jit(lambda c, y, s: c(jnp.asarray(0.0), y, s))(
+            ctrl, jnp.asarray(ys[0]) * 3.0, cs)
         assert float(u.min()) >= float(lo[0]) and float(u.max()) <= float(hi[0]), kind
 
 
