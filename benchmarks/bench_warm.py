@@ -6,6 +6,10 @@ stored programs of :mod:`artmuscle.program_store` live there); the first run of 
 fills it (cold) and the next ``--repeat`` runs use it (warm). The command runs as users run
 it: ``python -m artmuscle ...`` in a subprocess, nothing imported beforehand.
 
+The commands share one cache in their order, so ``task-budget`` (the same task with another
+``--max-iter``) runs "cold" in the cache that ``task`` left: its first column is what a user
+pays for a new iteration budget.
+
     python benchmarks/bench_warm.py --baseline-src /tmp/base/src
     python benchmarks/bench_warm.py --only task --repeat 3
 
@@ -30,6 +34,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 #: name -> CLI arguments (each writes into its own output folder under the run's temp dir).
 COMMANDS = {
     "task": ["task", "max-joint-speed", "--json"],
+    "task-budget": ["task", "max-joint-speed", "--max-iter", "50", "--json"],
     "demo": ["demo", "--json"],
 }
 
@@ -72,21 +77,21 @@ def main() -> None:
                    help="measure only these commands (repeatable; default: all)")
     p.add_argument("--repeat", type=int, default=2, help="warm runs per command")
     a = p.parse_args()
-    names = a.only or list(COMMANDS)
+    names = [n for n in COMMANDS if n in a.only] if a.only else list(COMMANDS)
     trees = {"this tree": (sys.executable, SRC)}
     if a.baseline_src or a.baseline_python:
         trees["baseline"] = (a.baseline_python or sys.executable, a.baseline_src or SRC)
     rows = {label: measure(python, src, names, a.repeat)
             for label, (python, src) in trees.items()}
-    print(f"{'command':<8} {'tree':<10} {'cold s':>7} {'warm s (median)':>16}")
+    print(f"{'command':<11} {'tree':<10} {'cold s':>7} {'warm s (median)':>16}")
     for name in names:
         for label in trees:
             cold, warm = rows[label][name]
-            print(f"{name:<8} {label:<10} {cold:>7.1f} {statistics.median(warm):>16.1f}")
+            print(f"{name:<11} {label:<10} {cold:>7.1f} {statistics.median(warm):>16.1f}")
         if "baseline" in trees:
-            ratio = (statistics.median(rows["baseline"][name][1])
-                     / statistics.median(rows["this tree"][name][1]))
-            print(f"{name:<8} {'speed-up':<10} {'':>7} {ratio:>15.2f}x")
+            base, this = rows["baseline"][name], rows["this tree"][name]
+            ratio = statistics.median(base[1]) / statistics.median(this[1])
+            print(f"{name:<11} {'speed-up':<10} {base[0] / this[0]:>6.2f}x {ratio:>15.2f}x")
 
 
 if __name__ == "__main__":
