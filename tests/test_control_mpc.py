@@ -153,16 +153,14 @@ def test_commands_stay_in_bounds_on_a_severe_plant(solved):
         run = eqx.filter_vmap(lambda p, k, c=ctrl: mm.closed_loop(
             p, c, task.ocp.x0, float(task.ocp.dt_s), task.ocp.N, k))
         tr = run(plants, jax.random.split(jax.random.PRNGKey(2), 2))
-        us = np.asarray(tr.us)
+        us, commands = np.asarray(tr.us), np.asarray(tr.commands)
         assert np.all(np.isfinite(us)), kind
         assert us.min() >= float(lo[0]) and us.max() <= float(hi[0]), kind
-        # the controller itself clamps (the loop's clip is a second line of defence); one
-        # compiled tick (called eagerly, its parts compiled one by one: 43 s more of CI)
-        ys = np.asarray(tr.ys[0])
-        cs = ctrl.init(task.ocp.x0)
-        u, _ = eqx.filter_jit(lambda c, y, s: c(jnp.asarray(0.0), y, s))(
-            ctrl, jnp.asarray(ys[0]) * 3.0, cs)
-        assert float(u.min()) >= float(lo[0]) and float(u.max()) <= float(hi[0]), kind
+        # the controller itself clamps (the loop's clip is a second line of defence): its own
+        # commands, recorded before that clip, stay inside the box and do reach its edges
+        assert commands.min() >= float(lo[0]) and commands.max() <= float(hi[0]), kind
+        at_edge = np.isclose(commands, float(lo[0])) | np.isclose(commands, float(hi[0]))
+        assert at_edge.mean() > 0.05, (kind, at_edge.mean())
 
 
 @pytest.mark.slow

@@ -63,6 +63,10 @@ def test_closed_loop_never_applies_a_pressure_outside_the_bounds():
     tr = sim.closed_loop(ARM, Wild(), x0, 1e-3, 200)
     assert float(tr.us.max()) <= 5e5 and float(tr.us.min()) >= 0.0
     assert tr.xs.shape == (201, 12)
+    # the run records what the controller asked for beside what the plant took
+    run = sim.simulate(sim.ArmPlant(ARM), Wild(), x0, 1e-3, 3)
+    np.testing.assert_array_equal(run.commands, np.tile([9e5, -3e5, 7e5, -1e5], (3, 1)))
+    np.testing.assert_array_equal(run.us, np.tile([5e5, 0.0, 5e5, 0.0], (3, 1)))
 
 
 def test_settling_time():

@@ -123,6 +123,8 @@ class Run(eqx.Module):
         xps: plant states at the ticks, leaves ``(N+1, ...)``, the initial one first.
         ys: ``(N, ny)`` measurements the controller read.
         us: ``(N, nu)`` commands applied (after :meth:`Plant.limit`).
+        commands: ``(N, nu)`` the controller's own commands, before :meth:`Plant.limit`
+            (a controller that respects its bounds has ``commands == us`` up to quantising).
         cstate: the controller state after the last tick.
         cstates: controller states after each tick, leaves ``(N, ...)``, when recorded.
     """
@@ -131,6 +133,7 @@ class Run(eqx.Module):
     xps: PlantState
     ys: Array
     us: Array
+    commands: Array
     cstate: CState
     cstates: CState | None = None
 
@@ -162,16 +165,16 @@ def simulate(plant: Plant, controller: Controller, x0: Array, dt_s: ArrayLike, n
         if key is not None:
             key, km = jax.random.split(key)
         y = plant.measure(xp, km)
-        u, cs = controller(k * dt_s, y, cs)
-        u = plant.limit(u)
+        command, cs = controller(k * dt_s, y, cs)
+        u = plant.limit(command)
         xp = plant.step(xp, u, k * dt_s, dt_s)
-        return (xp, cs, key), (xp, y, u, cs if record_cstates else None)
+        return (xp, cs, key), (xp, y, u, command, cs if record_cstates else None)
 
-    (_, cs, _), (xps, ys, us, css) = jax.lax.scan(
+    (_, cs, _), (xps, ys, us, commands, css) = jax.lax.scan(
         tick, (xp0, controller.init(x0), key), jnp.arange(n_steps))
     xps = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), xp0, xps)
-    return Run(ts=dt_s * jnp.arange(n_steps + 1), xps=xps, ys=ys, us=us, cstate=cs,
-               cstates=css)
+    return Run(ts=dt_s * jnp.arange(n_steps + 1), xps=xps, ys=ys, us=us, commands=commands,
+               cstate=cs, cstates=css)
 
 
 class ArmPlant(Plant):

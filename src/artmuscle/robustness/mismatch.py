@@ -390,6 +390,7 @@ class MismatchTrajectory(eqx.Module):
         xps: ``(N+1, 8n)`` true plant states (``[x, z]``).
         ys: ``(N, 6n)`` measurements the controller saw.
         us: ``(N, 2n)`` commands sent (clamped, quantised), Pa.
+        commands: ``(N, 2n)`` the controller's own commands before the clamp, Pa.
         cstate: the controller state after the last tick (e.g. MPC failure log).
     """
 
@@ -397,6 +398,7 @@ class MismatchTrajectory(eqx.Module):
     xps: Array
     ys: Array
     us: Array
+    commands: Array
     cstate: Any
 
     @property
@@ -456,7 +458,7 @@ def closed_loop(plant: MismatchedPlant, controller: Controller, x0: Array, contr
     ticked = TickedPlant(plant, max(round(control_dt_s / plant.dt_s), 1))
     run = simulate(ticked, controller, x0, control_dt_s, n_ticks, key=key)
     return MismatchTrajectory(ts=run.ts, xps=run.xps[0], ys=run.ys, us=run.us,
-                              cstate=run.cstate)
+                              commands=run.commands, cstate=run.cstate)
 
 
 def config_summary(cfg: MismatchConfig) -> dict[str, Any]:
