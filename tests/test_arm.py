@@ -61,16 +61,21 @@ def test_energy_conserved_with_constant_pressures_and_no_friction():
 def test_friction_dissipates_energy():
     p = jnp.array([3.0, 1.5, 1.0, 3.5]) * 1e5
     x = ARM.make_state(jnp.array([0.2, 0.3]), pressures_pa=p)
-    step = jax.jit(lambda x: ARM.step(x, p, 1e-3))
 
     def energy(x):
         return ch.mechanical_energy(ARM.chain, x[:2], x[2:4]) + muscle_potential(ARM, x[:2], p)
 
-    es = []
-    for _ in range(300):
-        x = step(x)
-        es.append(float(energy(x)))
+    @jax.jit
+    def energies(x):  # 300 steps of 1 ms, one program (eagerly: 300 x the model's ops)
+        def body(x, _):
+            x = ARM.step(x, p, 1e-3)
+            return x, energy(x)
+
+        return jax.lax.scan(body, x, None, length=300)[1]
+
+    es = np.asarray(energies(x))
     assert np.all(np.diff(es) <= 1e-9)
+    assert es[0] - es[-1] > 1e-6  # it does lose energy: friction acts over the 0.3 s
 
 
 def test_static_equilibrium_balances_gravity_and_inverse_statics_holds_still():
@@ -104,10 +109,15 @@ def test_dynamics_jacobian_matches_finite_differences(robot):
         return arm.dynamics(0.0, z * scale, u)
 
     z = x / scale
-    jac = jax.jit(jax.jacfwd(f))(z)
     h = 1e-6
-    ff = jax.jit(f)
-    fd = jnp.stack([(ff(z + h * e) - ff(z - h * e)) / (2 * h) for e in jnp.eye(arm.nx)], axis=1)
+
+    @jax.jit  # one program: the Jacobian and the central differences along every axis
+    def jacobian_and_differences(z):
+        steps = h * jnp.eye(arm.nx)
+        fd = jax.vmap(lambda e: (f(z + e) - f(z - e)) / (2 * h), out_axes=1)(steps)
+        return jax.jacfwd(f)(z), fd
+
+    jac, fd = jacobian_and_differences(z)
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(jnp.abs(jac).max()))
 
 

@@ -163,12 +163,15 @@ def test_forward_dynamics_linearisation_equals_autodiff(planar):
     n = chain.n
     q, dq, tau = (jnp.asarray(rng.normal(size=n)) for _ in range(3))
     lin = jax.jit(ch.forward_dynamics_linearisation)(chain, q, dq, tau)
-    np.testing.assert_allclose(lin.ddq, ch.forward_dynamics(chain, q, dq, tau), rtol=1e-10)
-    np.testing.assert_allclose(lin.m_inv @ ch.mass_matrix(chain, q), np.eye(n), atol=1e-9)
+    np.testing.assert_allclose(lin.ddq, jax.jit(ch.forward_dynamics)(chain, q, dq, tau),
+                               rtol=1e-10)
+    np.testing.assert_allclose(lin.m_inv @ jax.jit(ch.mass_matrix)(chain, q), np.eye(n),
+                               atol=1e-9)
     # tau = tau(q, dq, w) with an arbitrary linear map, inputs (q, dq, w)
     a = jnp.asarray(rng.normal(size=(n, 3 * n)))
-    jac = lin.acceleration_jacobian(a)
+    jac = jax.jit(lambda lin, a: lin.acceleration_jacobian(a))(lin, a)
     z0 = jnp.concatenate([q, dq, jnp.zeros(n)])
-    ref = jax.jacfwd(lambda z: ch.forward_dynamics(chain, z[:n], z[n:2 * n],
-                                                   tau + a @ (z - z0)))(z0)
+    # one compiled program each (eagerly, every primitive of the chain compiles on its own)
+    ref = jax.jit(jax.jacfwd(lambda z: ch.forward_dynamics(chain, z[:n], z[n:2 * n],
+                                                           tau + a @ (z - z0))))(z0)
     np.testing.assert_allclose(jac, ref, rtol=1e-8, atol=1e-8 * float(jnp.abs(ref).max()))

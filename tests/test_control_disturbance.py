@@ -37,20 +37,25 @@ class BiasedPlant(Plant):
 
 
 def test_torque_biased_jacobians_match_forward_mode():
+    from artmuscle.model.chain import mass_matrix
+
     arm = load_robot("thesis_arm_2dof")
     model = TorqueBiased(arm, jnp.asarray(BIAS_NM))
     x = arm.make_state([0.3, 0.8], [0.5, -0.2], [2e5, 1.5e5, 3e5, 1e5])
     u = jnp.asarray([2.5e5, 1e5, 2e5, 2e5])
-    f, fx, fu = model.dynamics_and_jacobians(0.0, x, u)
-    np.testing.assert_allclose(f, model.dynamics(0.0, x, u))
-    jx, ju = jax.jacfwd(lambda xx, uu: model.dynamics(0.0, xx, uu), argnums=(0, 1))(x, u)
+
+    @eqx.filter_jit  # one program (eagerly, every primitive of the model compiles on its own)
+    def everything(model, x, u):
+        jx, ju = jax.jacfwd(lambda xx, uu: model.dynamics(0.0, xx, uu), argnums=(0, 1))(x, u)
+        return (model.dynamics_and_jacobians(0.0, x, u), model.dynamics(0.0, x, u), jx, ju,
+                model.arm.dynamics(0.0, x, u), mass_matrix(model.arm.chain, x[:2]))
+
+    (f, fx, fu), f_plain, jx, ju, base, m = everything(model, x, u)
+    np.testing.assert_allclose(f, f_plain)
     np.testing.assert_allclose(fx, jx, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(fu, ju, rtol=1e-8, atol=1e-8)
     # the bias acts as a torque: M ddq changes by exactly tau_d
-    base = arm.dynamics(0.0, x, u)
-    from artmuscle.model.chain import mass_matrix
-    np.testing.assert_allclose(mass_matrix(arm.chain, x[:2]) @ (f[2:4] - base[2:4]), BIAS_NM,
-                               atol=1e-10)
+    np.testing.assert_allclose(m @ (f[2:4] - base[2:4]), BIAS_NM, atol=1e-10)
 
 
 @pytest.mark.slow

@@ -65,17 +65,22 @@ def test_toml_file_round_trip_and_errors(tmp_path):
 def test_none_plant_is_the_nominal_model(arm):
     """With no mismatch the plant's vector field is the arm's, whatever the friction state."""
     plant = mm.nominal_plant(arm)
-    key = jax.random.PRNGKey(3)
-    for k in jax.random.split(key, 5):
+
+    @eqx.filter_jit  # one program (eagerly, every primitive compiles on its own)
+    def fields(plant, arm, k):
         k1, k2, k3 = jax.random.split(k, 3)
         q = jax.random.uniform(k1, (2,), minval=-0.3, maxval=1.0)
         dq = jax.random.normal(k2, (2,))
         p = jax.random.uniform(k3, (4,), minval=0.5e5, maxval=4.5e5)
         x = arm.make_state(q, dq, p)
         u = p[::-1]
-        dxp = mm.plant_dynamics(plant, jnp.concatenate([x, jnp.zeros(4)]), u)
-        np.testing.assert_allclose(dxp[:12], arm.dynamics(0.0, x, u), rtol=1e-12, atol=1e-9)
-        dxp_z = mm.plant_dynamics(plant, jnp.concatenate([x, jnp.full(4, 0.7)]), u)
+        return (mm.plant_dynamics(plant, jnp.concatenate([x, jnp.zeros(4)]), u),
+                arm.dynamics(0.0, x, u),
+                mm.plant_dynamics(plant, jnp.concatenate([x, jnp.full(4, 0.7)]), u))
+
+    for k in jax.random.split(jax.random.PRNGKey(3), 5):
+        dxp, dx_arm, dxp_z = fields(plant, arm, k)
+        np.testing.assert_allclose(dxp[:12], dx_arm, rtol=1e-12, atol=1e-9)
         np.testing.assert_array_equal(dxp_z[:12], dxp[:12])
 
 
