@@ -161,6 +161,12 @@ def test_commands_stay_in_bounds_on_a_severe_plant(solved):
         assert commands.min() >= float(lo[0]) and commands.max() <= float(hi[0]), kind
         at_edge = np.isclose(commands, float(lo[0])) | np.isclose(commands, float(hi[0]))
         assert at_edge.mean() > 0.05, (kind, at_edge.mean())
+        # and off the trajectory: one compiled tick on a measurement 3x the recorded one
+        ys = np.asarray(tr.ys[0])
+        cs = ctrl.init(task.ocp.x0)
+        u, _ = eqx.filter_jit(lambda c, y, s: c(jnp.asarray(0.0), y, s))(
+            ctrl, jnp.asarray(ys[0]) * 3.0, cs)
+        assert float(u.min()) >= float(lo[0]) and float(u.max()) <= float(hi[0]), kind
 
 
 @pytest.mark.slow
