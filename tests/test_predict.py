@@ -144,7 +144,10 @@ def test_identify_then_predict_gives_the_same_fit_on_the_real_elbow(tmp_path):
 LAB_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 92.39,
                 (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 92.97,
                 (LAB_PRES4, "@27.6:32.1"): 94.58,
-                (LAB_PRES4, "@52.4:56.9"): 93.72}
+                (LAB_PRES4, "@52.4:56.9"): 93.72,
+                # the multisine log's 1.5 Hz oscillation, which the model does not capture
+                (SHARED / "simwithinitpres1multisine.csv.gz", "@59:63.5"): 50.76,
+                (SHARED / "simwithinitpres1multisine.csv.gz", "@80:84.5"): 58.36}
 
 
 def _lab_predict(path: Path) -> None:
@@ -167,3 +170,10 @@ def test_the_lab_robot_predicts_its_held_out_logs_as_documented():
 @pytest.mark.skipif(not SHARED.is_dir(), reason="the shared lab elbow logs are not here")
 def test_the_lab_robot_predicts_the_shared_held_out_log_as_documented():
     _lab_predict(SHARED / "simwithinitpres2step.csv.gz")
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared lab elbow logs are not here")
+def test_the_lab_robot_predicts_the_multisine_as_documented():
+    """Two windows of the multisine log (never trained on): the documented misfit, so that
+    a model change that moves it shows here (docs/identification.md, the multisine)."""
+    _lab_predict(SHARED / "simwithinitpres1multisine.csv.gz")
