@@ -390,17 +390,42 @@ def test_chunked_driver_matches_the_one_program_solve():
         assert sol.status == chunked.status
 
 
-def test_second_order_model_reaches_the_same_optimum_in_no_more_iterations(pendulum_solution):
+@pytest.mark.parametrize("curvature", ilqr.CURVATURES)
+def test_second_order_model_reaches_the_same_optimum_in_no_more_iterations(pendulum_solution,
+                                                                           curvature):
     ocp, sol = pendulum_solution
-    newton = ilqr.solve(ocp, 0.5 * jnp.ones((ocp.N, 1)), max_iter=200, second_order=True)
+    newton = ilqr.solve(ocp, 0.5 * jnp.ones((ocp.N, 1)), max_iter=200, second_order=True,
+                        curvature=curvature)
     assert bool(newton.converged), newton.message
     assert float(newton.cost) == pytest.approx(float(sol.cost), rel=1e-6)
     assert int(newton.iterations) <= int(sol.iterations)
-    # on linear dynamics the adjoint-weighted curvature vanishes: the very same iterates
-    lq = _random_lq(0, bound=0.6)
-    a = ilqr.solve(lq, tol=1e-13)
-    b = ilqr.solve(lq, tol=1e-13, second_order=True)
-    np.testing.assert_allclose(b.us, a.us, atol=1e-12)
+    if curvature == "exact":
+        # on linear dynamics the adjoint-weighted curvature vanishes: the very same iterates
+        lq = _random_lq(0, bound=0.6)
+        a = ilqr.solve(lq, tol=1e-13)
+        b = ilqr.solve(lq, tol=1e-13, second_order=True)
+        np.testing.assert_allclose(b.us, a.us, atol=1e-12)
+
+
+def test_midpoint_curvature_is_the_steps_to_second_order_in_dt():
+    """``RK4Discretisation.midpoint_curvature`` against ``jax.hessian`` of ``lam . f``
+    through the step: an O(dt) quantity whose error is O(dt^2), so halving dt quarters the
+    error (the pendulum, a state where the curvature is not small)."""
+    pend = Pendulum(jnp.asarray(1.0), jnp.asarray(1.0), jnp.asarray(0.05))
+    x, u, lam = jnp.asarray([1.1, -2.0]), jnp.asarray([0.7]), jnp.asarray([0.8, -1.3])
+
+    def errors(dt):
+        step = RK4Discretisation(pend, dt)
+        exact = jax.hessian(lambda z: lam @ step(z[:2], z[2:]))(jnp.concatenate([x, u]))
+        mid = step.midpoint_curvature(x, step(x, u), u, lam)
+        return float(jnp.abs(mid - exact).max()), float(jnp.abs(exact).max())
+
+    (e1, s1), (e2, s2) = errors(0.02), errors(0.01)
+    assert s1 / s2 == pytest.approx(2.0, rel=0.05)  # the curvature itself is O(dt)
+    assert e1 < 0.02 * s1
+    assert 3.5 < e1 / e2 < 4.5
+    with pytest.raises(InputError, match="curvature"):
+        ilqr.ILQRSettings(10, second_order=True, curvature="taylor")
 
 
 @pytest.mark.parametrize("batch", [2, 11])

@@ -24,7 +24,9 @@ One iteration around the nominal ``(xs, us)`` (``xs (N+1, nx)``, ``us (N, nu)``)
    ``dV(alpha) = alpha sum k^T Q_u + alpha^2 / 2 sum k^T Q_uu k``. A free block that is not
    positive definite fails the pass: ``mu`` grows and the pass is repeated.
    With ``second_order`` the stage Hessians also get ``lam_{k+1}^T f_zz`` (the adjoint of
-   the rollout times the dynamics' curvature: Newton instead of Gauss-Newton).
+   the rollout times the dynamics' curvature: Newton instead of Gauss-Newton), exact
+   (``curvature="exact"``) or from the continuous dynamics at the step's midpoint
+   (``"midpoint"``, :meth:`~artmuscle.ocp.RK4Discretisation.midpoint_curvature`).
 3. Forward pass (backtracking line search over ``alpha``):
    ``u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k))``, the full step first and, while the
    step is not acceptable, the next shorter one; a non-finite rollout costs ``inf``.
@@ -91,6 +93,7 @@ class ILQRSettings(eqx.Module):
     z_min: Array
     alphas: Array
     second_order: bool = eqx.field(static=True)
+    curvature: str = eqx.field(static=True)
     line_search_batch: int = eqx.field(static=True)
 
     def __init__(self, max_iter: int = 100, *, tol: float = 1e-10, atol: float = 1e-12,
@@ -99,7 +102,8 @@ class ILQRSettings(eqx.Module):
                  alphas: ArrayLike | None = None, qp_iters: int = 6,
                  qp_line_search: int = 12, regularisation: str = "control",
                  relinearise_last: bool = True, second_order: bool = False,
-                 line_search_batch: int = 1, history_length: int | None = None):
+                 curvature: str = "exact", line_search_batch: int = 1,
+                 history_length: int | None = None):
         max_iter = int(check_range("max_iter", max_iter, 0, None))
         self.max_iter = jax.device_put(np.int32(max_iter))  # no eager program
         # the cost / mu / alpha records' length: max_iter + 1 by default; :func:`solve`
@@ -118,6 +122,10 @@ class ILQRSettings(eqx.Module):
         # one-iteration MPC tick); the returned gains are then those of the previous point
         self.relinearise_last = bool(relinearise_last)
         self.second_order = bool(second_order)
+        if curvature not in CURVATURES:
+            raise InputError(f"curvature must be one of {', '.join(CURVATURES)}; got "
+                             f"{curvature!r}")
+        self.curvature = curvature
         # step sizes tried together, in one vmapped forward pass, per line-search round
         self.line_search_batch = int(check_range("line_search_batch", line_search_batch, 1,
                                                  None))
@@ -165,6 +173,9 @@ def _tm(A: Array, B: Array) -> Array:
     return jnp.sum(A[:, :, None] * B[:, None, :], axis=0)
 
 
+#: the dynamics' curvature of the Newton model (``second_order``): through the step, or the
+#: continuous dynamics' at the step's midpoint times ``dt`` (about 4x cheaper; docs/ilqr.md)
+CURVATURES = ("exact", "midpoint")
 _UNROLL_MAX = 6  # unroll the free-block elimination up to this many controls
 
 
@@ -342,16 +353,19 @@ def _finite_cost(J: Array, xs: Array) -> Array:
 
 
 def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array,
-               second_order: bool = False) -> _Derivatives:
-    """Derivatives along ``(xs, us)``; with ``second_order``, the dynamics' curvature too.
+               curvature: str | None = None) -> _Derivatives:
+    """Derivatives along ``(xs, us)``; with a ``curvature`` (one of :data:`CURVATURES`;
+    ``None``: Gauss-Newton), the dynamics' curvature too.
 
-    ``second_order`` adds to ``l_zz`` (``z = (x, u)``) the Hessian of ``lam_{k+1}^T f(z_k)``
+    The curvature adds to ``l_zz`` (``z = (x, u)``) the Hessian of ``lam_{k+1}^T f(z_k)``
     with ``lam`` the adjoint of the rollout (``lam_N = lf_x``,
     ``lam_k = l_x,k + fx_k^T lam_{k+1}``): the Hessian of the Lagrangian, which DDP's
     ``V_x . f_zz`` term equals at a stationary point. Gauss-Newton iLQR drops it; where the
     objective rewards speed (a terminal cost with a large gradient) it is the dominant
     curvature, and without it the model is nearly linear along the step and the line search
-    creeps.
+    creeps. ``"exact"``: ``jax.hessian`` through the step; ``"midpoint"``: the discretisation's
+    :meth:`~artmuscle.ocp.RK4Discretisation.midpoint_curvature` (``dt lam^T F_zz`` at
+    ``((x_k + x_{k+1}) / 2, u_k)``, an ``O(dt^2)`` approximation of the step's).
     """
     nx = ocp.nx
 
@@ -367,7 +381,7 @@ def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array,
     lzz = jax.vmap(jax.hessian(running))(z)
     vx = jax.grad(ocp.terminal_cost)(xs[-1])
     vxx = jax.hessian(ocp.terminal_cost)(xs[-1])
-    if second_order:
+    if curvature is not None:
         def adjoint(lam_next, inp):
             fx_k, lx_k = inp
             return lx_k + _mv(fx_k.T, lam_next), lam_next
@@ -377,7 +391,14 @@ def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array,
         def weighted(zk, lam):
             return lam @ dyn(zk[:nx], zk[nx:])
 
-        fzz = jax.vmap(jax.hessian(weighted))(z, lam_next)
+        if curvature == "midpoint":
+            if not hasattr(dyn, "midpoint_curvature"):
+                raise ConfigError("curvature='midpoint' needs dynamics with a "
+                                  "midpoint_curvature method (RK4Discretisation); got "
+                                  f"{type(dyn).__name__}: use curvature='exact'")
+            fzz = jax.vmap(dyn.midpoint_curvature)(xs[:-1], xs[1:], us, lam_next)
+        else:
+            fzz = jax.vmap(jax.hessian(weighted))(z, lam_next)
         lzz = lzz + 0.5 * (fzz + jnp.swapaxes(fzz, 1, 2))
     return _Derivatives(fx=fx, fu=fu, lx=lz[:, :nx], lu=lz[:, nx:], lxx=lzz[:, :nx, :nx],
                         luu=lzz[:, nx:, nx:], lux=lzz[:, nx:, :nx], vx=vx,
@@ -573,7 +594,8 @@ def _iteration(ocp: OptimalControlProblem, st: ILQRSettings) -> Callable[[_State
 
         def refresh():
             der = jax.lax.cond(accept,
-                               lambda: _linearise(ocp, xs, us, st.second_order),
+                               lambda: _linearise(
+                                   ocp, xs, us, st.curvature if st.second_order else None),
                                lambda: s.der)
             bwd, mu_r, dmu_r = _backward_with_retries(ocp, st, der, us, s.bwd.k, mu, dmu,
                                                       zeros_bwd)
@@ -762,7 +784,8 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
           mu_max: float = 1e10, mu_factor: float = 1.6, mu_converged: float = 1e-5,
           z_min: float = 0.0, alphas: ArrayLike | None = None, qp_iters: int = 6,
           regularisation: str = "control", second_order: bool = False,
-          line_search_batch: int = 1, callback: ProgressCallback | None = None,
+          curvature: str = "exact", line_search_batch: int = 1,
+          callback: ProgressCallback | None = None,
           throw: bool = False) -> Solution:
     """Solve a box-constrained optimal-control problem by iLQR / control-limited DDP.
 
@@ -790,6 +813,11 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
             than Gauss-Newton model (static; its program compiles longer and an iteration
             costs some 2-5x more). For objectives that reward speed, where the Gauss-Newton
             model is nearly flat along the step and the line search creeps.
+        curvature: how the Newton model gets the dynamics' curvature (static; with
+            ``second_order``): ``"exact"`` (``jax.hessian`` through the step) or
+            ``"midpoint"`` (the continuous dynamics' at each step's midpoint, times ``dt``;
+            about 4x cheaper, an ``O(dt^2)`` approximation of the model, not of the
+            gradient: a converged solve is the same KKT point).
         line_search_batch: step sizes tried at once in the line search (static): one
             vmapped forward pass per round of this many ``alphas``, the largest acceptable
             one taken (the same step as trying them one by one). For problems whose full
@@ -815,7 +843,7 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
                             mu_max=mu_max, mu_factor=mu_factor, mu_converged=mu_converged,
                             z_min=z_min, alphas=alphas, qp_iters=qp_iters,
                             regularisation=regularisation, second_order=second_order,
-                            line_search_batch=line_search_batch,
+                            curvature=curvature, line_search_batch=line_search_batch,
                             history_length=history_length_for(max_iter))
     if us0 is None:
         us0 = default_guess(ocp)

@@ -161,6 +161,27 @@ class RK4Discretisation(DiscreteDynamics):
         return jac[:, :nx], jac[:, nx:]
 
 
+    def midpoint_curvature(self, x: Float[Array, " nx"], x_next: Float[Array, " nx"],
+                           u: Float[Array, " nu"], lam: Float[Array, " nx"]
+                           ) -> Float[Array, "nz nz"]:
+        """``dt_s lam^T F_zz`` at the step's midpoint ``z = ((x + x_next) / 2, u)``,
+        ``(nx + nu, nx + nu)``: the curvature of ``lam^T f(x, u)`` (``f`` this step) to
+        ``O(dt_s^2)``, from the continuous dynamics ``F`` once instead of through the four
+        RK4 stages (and the substeps, and the split step's damping halves).
+
+        For the Newton model of iLQR (``curvature="midpoint"``, :mod:`artmuscle.ocp.ilqr`):
+        only the model's curvature changes, the gradient stays exact, so a converged solve
+        is the same KKT point. On ``max-joint-speed`` (N = 100) it costs about a quarter of
+        ``jax.hessian`` through the step (docs/ilqr.md).
+        """
+        nx = x.shape[0]
+
+        def weighted(z: Array) -> Array:
+            return self.dt_s * (lam @ self._rate(jnp.zeros((), z.dtype), z[:nx], z[nx:]))
+
+        return jax.hessian(weighted)(jnp.concatenate([0.5 * (x + x_next), u]))
+
+
 class OptimalControlProblem(eqx.Module):
     """A box-constrained discrete-time optimal-control problem (thesis 4.12-4.13).
 
