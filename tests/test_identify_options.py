@@ -93,6 +93,35 @@ def test_the_options_are_free_parameters_of_the_one_model(name):
         assert getattr(model.imperfections.braid, other) is not None
 
 
+def test_a_rest_contraction_stays_below_eps_max_of_the_fitted_k():
+    """``eps_max = (1 - sqrt(b / a)) / k`` falls as ``k`` rises: with both free, a rest
+    contraction at its static bound (0.95 eps_max of the base ``k``) would pass the fitted
+    muscle's ``eps_max``, a slack muscle that no robot file can hold. Found on the multisine
+    log, where the fit ended at ``k`` = 2 and ``eps0`` = 0.305 > eps_max 0.193 and
+    ``identify`` then failed to write its robot: the fit now caps ``eps0`` at 0.95 of the
+    fitted muscle's ``eps_max``."""
+    from artmuscle.identify.model import values_from_theta
+    from artmuscle.model.muscle import eps_max
+
+    arm = load_robot("thesis_arm_2dof")
+    specs = free_parameters(arm, (1,), ["k=0.5:2", "eps0_antagonist"])
+    st = Structure(moving=(1,), specs=specs, valve_law="volume", substeps=1)
+    theta = jnp.array([(2.0 - s.start) / s.scale + 1.0 if s.kind == "k"
+                       else (s.upper - s.start) / s.scale + 1.0 for s in specs])  # both past
+    unbounded = values_from_theta(st, theta)  # the box alone
+    values = values_from_theta(st, theta, arm)
+    k_i = [s.kind for s in specs].index("k")
+    e_i = 1 - k_i
+    assert float(values[k_i]) == pytest.approx(2.0)
+    cap = 0.95 * float(eps_max(apply_parameters(arm, st, values).joints.antagonist)[1])
+    assert float(unbounded[e_i]) > cap / 0.95  # the static bound alone is past eps_max
+    assert float(values[e_i]) == pytest.approx(cap, rel=1e-12)
+    # at the base k the cap is the static bound: nothing changes where k is not moved
+    at_base = theta.at[k_i].set(0.0)
+    np.testing.assert_allclose(values_from_theta(st, at_base, arm),
+                               values_from_theta(st, at_base), rtol=1e-12)
+
+
 # ----------------------------------------------------------------------------- round trip
 
 

@@ -76,7 +76,7 @@ class _Residual(eqx.Module):
     structure: Structure = eqx.field(static=True)
 
     def raw(self, theta: Array) -> Array:
-        values = values_from_theta(self.structure, theta)
+        values = values_from_theta(self.structure, theta, self.base)
         yhat = simulate_outputs(self.base, self.structure, values, self.data)
         r = (yhat - self.data.y_rad) * self.data.mask[..., None]
         r = jnp.where(jnp.isfinite(r), r, 1.0)  # a diverged simulation is a large error
@@ -157,7 +157,7 @@ def _solve(residual: _Residual, theta0s: Array, rtol: float, atol: float,
     margin = 1e-7 * (hi - lo)
     theta_b = jnp.clip(thetas[best], lo + margin, hi - margin)
     _, jac = _residual_and_jacobian(residual, theta_b)
-    yhat = simulate_outputs(residual.base, st, values_from_theta(st, thetas[best]),
+    yhat = simulate_outputs(residual.base, st, values_from_theta(st, thetas[best], residual.base),
                             residual.data)
     return _SolveOutput(thetas=thetas, costs=costs, steps=steps, success=success, best=best,
                         yhat_rad=yhat, jac=jac)
@@ -401,7 +401,7 @@ def identify(base: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         finally:
             _listener[0] = None
     best = int(out.best)
-    values = np.asarray(values_from_theta(structure, out.thetas[best]))
+    values = np.asarray(values_from_theta(structure, out.thetas[best], base))
     start_values = np.array([s.start for s in specs])
     mask = np.asarray(data.mask)
     n_masked = float(mask.sum())

@@ -30,6 +30,7 @@ from jaxtyping import Array
 from artmuscle.errors import InputError
 from artmuscle.identify.params import (
     DEFAULT_YIELD_CONTRACTION,
+    EPS0_MAX_FRACTION,
     HYSTERESIS_KINDS,
     STRIBECK_KINDS,
     STRIBECK_START,
@@ -38,6 +39,7 @@ from artmuscle.identify.params import (
 from artmuscle.io.logs import MotionLog
 from artmuscle.model.arm import Arm, rk4
 from artmuscle.model.imperfections import BraidFriction
+from artmuscle.model.muscle import eps_max
 from artmuscle.model.valve import ValveParams
 
 
@@ -116,14 +118,32 @@ def default_valve_law(arm: Arm, specs: Sequence[ParamSpec]) -> str:
     return "constant" if arm.valve.constant_wn_rad_s is not None else "volume"
 
 
-def values_from_theta(structure: Structure, theta: Array) -> Array:
-    """Physical values ``clip(start + scale theta, lower, upper)`` ``(p,)``, SI."""
+_EPS0_KINDS = {"eps0_agonist": "agonist", "eps0_antagonist": "antagonist"}
+
+
+def values_from_theta(structure: Structure, theta: Array, base: Arm | None = None) -> Array:
+    """Physical values ``clip(start + scale theta, lower, upper)`` ``(p,)``, SI.
+
+    With the ``base`` robot, a rest contraction ``eps0_*`` is also capped at
+    :data:`EPS0_MAX_FRACTION` of its muscle's ``eps_max`` with the fitted ``k`` and braid
+    angle: ``eps_max = (1 - sqrt(b / a)) / k`` moves with them, and a rest contraction past
+    it (a muscle slack at rest) is no robot description (the fit would end on a model that
+    cannot be written).
+    """
     specs = structure.specs
     start = jnp.array([s.start for s in specs])
     scale = jnp.array([s.scale for s in specs])
     lo = jnp.array([s.lower for s in specs])
     hi = jnp.array([s.upper for s in specs])
-    return jnp.clip(start + scale * theta, lo, hi)
+    values = jnp.clip(start + scale * theta, lo, hi)
+    if base is None or not any(s.kind in _EPS0_KINDS for s in specs):
+        return values
+    joints = apply_parameters(base, structure, values).joints
+    for i, s in enumerate(specs):
+        if s.kind in _EPS0_KINDS:
+            cap = EPS0_MAX_FRACTION * eps_max(getattr(joints, _EPS0_KINDS[s.kind]))[s.joint]
+            values = values.at[i].min(cap)
+    return values
 
 
 def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:

@@ -65,6 +65,10 @@ DEFAULT_JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale"
 _TYPICAL = {"damping_nms_rad": 0.5, "coulomb_friction_nm": 0.2, "angle_offset_rad": 0.02,
             "delay_s": 0.02, "eps0_agonist": 0.05, "eps0_antagonist": 0.05,
             "hysteresis.dry_force_n": 5.0, "hysteresis.force_per_pa": 3.0e-5}
+#: A fitted rest contraction stays below this fraction of its muscle's ``eps_max`` (the
+#: default upper bound of ``eps0_*``; with ``k`` or the braid angle free, the fit caps it at
+#: the fraction of the ``eps_max`` they give, :func:`~artmuscle.identify.model.values_from_theta`).
+EPS0_MAX_FRACTION = 0.95
 #: Where a parameter that the base robot has at zero starts (off its lower bound).
 _OFF_ZERO = {"delay_s": 0.01, "hysteresis.dry_force_n": 2.0, "hysteresis.force_per_pa": 1.0e-5}
 #: Where the Stribeck option starts when the base robot has none (1: twice the sliding
@@ -150,7 +154,7 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.2, 5.0
     if kind in ("eps0_agonist", "eps0_antagonist"):
         m = arm.joints.agonist if kind == "eps0_agonist" else arm.joints.antagonist
-        return -0.2, 0.95 * float(np.asarray(eps_max(m))[j])
+        return -0.2, EPS0_MAX_FRACTION * float(np.asarray(eps_max(m))[j])
     if kind in ("k", "k_agonist", "k_antagonist"):
         return 0.8, 2.0
     if kind == "angle_offset_rad":

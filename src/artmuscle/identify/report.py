@@ -20,8 +20,12 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from artmuscle.config.schema import RobotConfig, parse_robot
 from artmuscle.identify.fit import FileResult, Identification
+from artmuscle.identify.params import EPS0_MAX_FRACTION
+from artmuscle.model.muscle import eps_max
 
 HYSTERESIS_CAVEAT = (
     "The identified model has no hysteresis: real McKibben joints settle a few hundredths of "
@@ -51,7 +55,8 @@ def summary(res: Identification, robot_config: str | None = None,
             "at_bound": bool(math.isclose(res.values[i], res.structure.specs[i].lower,
                                           abs_tol=1e-12)
                              or math.isclose(res.values[i], res.structure.specs[i].upper,
-                                             abs_tol=1e-12))}
+                                             abs_tol=1e-12)
+                             or _at_eps0_cap(res, i))}
         for i, n in enumerate(names)}
     rms = _per_file(res.files, "rms_error_rad")
     rms.update(_per_file(res.holdout, "rms_error_rad"))
@@ -81,6 +86,18 @@ def summary(res: Identification, robot_config: str | None = None,
 
 
 # ----------------------------------------------------------------------------- robot TOML
+def _at_eps0_cap(res: Identification, i: int) -> bool:
+    """Whether parameter ``i`` is a rest contraction held at its cap, the fraction
+    :data:`~artmuscle.identify.params.EPS0_MAX_FRACTION` of the ``eps_max`` that the fitted
+    ``k`` and braid angle give (:func:`~artmuscle.identify.model.values_from_theta`)."""
+    spec = res.structure.specs[i]
+    if spec.kind not in ("eps0_agonist", "eps0_antagonist"):
+        return False
+    muscle = getattr(res.model.joints, spec.kind.removeprefix("eps0_"))
+    cap = EPS0_MAX_FRACTION * float(np.asarray(eps_max(muscle))[spec.joint])
+    return math.isclose(float(res.values[i]), cap, rel_tol=1e-9, abs_tol=1e-12)
+
+
 def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None) -> dict:
     """The base description ``cfg`` with the fitted values, as a plain dict.
 
