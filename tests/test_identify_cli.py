@@ -96,6 +96,29 @@ def test_foreign_log_round_trips_to_the_native_result(logs):
     assert json.loads((out / "identify.json").read_text())["iterations"] == doc1["iterations"]
 
 
+def test_a_fit_whose_robot_cannot_be_written_keeps_its_outputs_and_exits_1(logs, monkeypatch):
+    """A fitted model that is no valid robot description (forced here: the config check
+    raises) fails the run (exit 1) after the fit's JSON, identify.json and the plots are
+    written, and no robot.toml: the fit is not lost."""
+    from artmuscle.errors import ConfigError
+    from artmuscle.identify import report
+
+    def invalid(cfg, res, name=None):
+        raise ConfigError("joints[1]: eps0_antagonist = 0.3 must be below eps_max = 0.19")
+
+    monkeypatch.setattr(report, "fitted_config", invalid)
+    d, native, _ = logs
+    out = d / "invalid_out"
+    r = CliRunner().invoke(app, ["identify", f"{native}@0:1.6", *COMMON, "--out", str(out)])
+    assert r.exit_code == 1, r.output
+    doc = _json(r)
+    assert doc["robot_config"] is None and "eps_max" in doc["robot_error"]
+    assert json.loads((out / "identify.json").read_text())["robot_error"] == doc["robot_error"]
+    assert (out / "fit_overlay.png").stat().st_size > 0
+    assert not (out / "robot.toml").exists()
+    assert "no robot.toml written" in r.output
+
+
 @pytest.mark.parametrize("extra, match", [
     (["--map", "q2_deg=Nope"], "column 'Nope' not found"),
     (["--time-col", "t_s", "--time-col-of", "q2_rad=t_s"], "not both"),

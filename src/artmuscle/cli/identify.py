@@ -134,7 +134,7 @@ def register(app: typer.Typer) -> None:
 
         def go() -> None:
             from artmuscle.config import robot_config
-            from artmuscle.errors import check_range
+            from artmuscle.errors import SolverError, check_range
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify.params import free_parameters
 
@@ -176,6 +176,9 @@ def register(app: typer.Typer) -> None:
                 emit_json(doc)
             else:
                 _print_table(doc)
+            if "robot_error" in doc:  # after the fit's outputs: a failure, exit 1
+                raise SolverError(f"{doc['robot_error']} (no robot.toml written; "
+                                  "identify.json and the plots hold the fit)")
 
         run_command(go)
 
@@ -206,19 +209,28 @@ def _write_outputs(cfg, res, out_dir: Path | None, robot: str,
                    moving_names: tuple[str, ...]) -> dict:
     """Write the fitted ``robot.toml`` and the overlay plots into ``out_dir`` (if given) and
     return the summary document that names them."""
+    from artmuscle.errors import ConfigError
     from artmuscle.identify import report
 
-    robot_path = None
+    robot_path, robot_error = None, None
     plots = []
     if out_dir is not None:
-        data = report.fitted_config(cfg, res)
-        robot_path = str(report.write_robot_toml(data, out_dir / "robot.toml", base=robot))
+        try:
+            data = report.fitted_config(cfg, res)
+        except ConfigError as e:  # the fit is kept (the JSON, the plots); the run fails
+            robot_error = f"the fitted values make no valid robot description: {e}"
+        else:
+            robot_path = str(report.write_robot_toml(data, out_dir / "robot.toml",
+                                                     base=robot))
         plots.append(str(report.overlay_plot(res.files, out_dir / "fit_overlay.png",
                                              "fitted logs", moving_names)))
         if res.holdout:
             plots.append(str(report.overlay_plot(
                 res.holdout, out_dir / "holdout_overlay.png", "held-out logs", moving_names)))
-    return report.summary(res, robot_config=robot_path, plots=plots)
+    doc = report.summary(res, robot_config=robot_path, plots=plots)
+    if robot_error is not None:
+        doc["robot_error"] = robot_error
+    return doc
 
 
 def _warn_fit(doc: dict, converged: bool, max_relative_std: float) -> None:
