@@ -116,7 +116,7 @@ def test_a_fit_whose_robot_cannot_be_written_keeps_its_outputs_and_exits_1(logs,
     assert json.loads((out / "identify.json").read_text())["robot_error"] == doc["robot_error"]
     assert (out / "fit_overlay.png").stat().st_size > 0
     assert not (out / "robot.toml").exists()
-    assert "no robot.toml written" in r.output
+    assert "no robot.toml written" in " ".join(r.output.split())  # the console wraps lines
 
 
 @pytest.mark.parametrize("extra, match", [
