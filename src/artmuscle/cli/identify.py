@@ -29,7 +29,9 @@ details (``identifiability``: per parameter value, bounds, ``at_bound``, ``std``
 argument -> factor and sample counts of the logs thinned to ``--max-samples``). With ``--out``:
 ``robot.toml`` (the fitted robot, every value as fitted together, ``[valve] delay_s`` and
 ``angle_offset_rad`` included: ``artmuscle predict --robot`` reproduces the fit),
-``fit_overlay.png``, ``holdout_overlay.png`` and ``identify.json``.
+``fit_overlay.png``, ``holdout_overlay.png`` and ``identify.json``. Fitted values that make
+no valid robot description: no ``robot.toml``, ``robot_error`` in the JSON (written with the
+plots as usual), exit 1.
 """
 
 from __future__ import annotations
