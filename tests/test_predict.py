@@ -147,7 +147,10 @@ LAB_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 92.39,
                 (LAB_PRES4, "@52.4:56.9"): 93.72,
                 # the multisine log's 1.5 Hz oscillation, which the model does not capture
                 (SHARED / "simwithinitpres1multisine.csv.gz", "@59:63.5"): 50.76,
-                (SHARED / "simwithinitpres1multisine.csv.gz", "@80:84.5"): 58.36}
+                (SHARED / "simwithinitpres1multisine.csv.gz", "@80:84.5"): 58.36,
+                # a co-contraction log (another pressure sum than the training steps')
+                (SHARED / "compliancetestinitpres2step15.csv.gz", "@36.4:40.9"): 28.12,
+                (SHARED / "compliancetestinitpres2step15.csv.gz", "@65.9:70.4"): 24.04}
 
 
 def _lab_predict(path: Path) -> None:
@@ -177,3 +180,10 @@ def test_the_lab_robot_predicts_the_multisine_as_documented():
     """Two windows of the multisine log (never trained on): the documented misfit, so that
     a model change that moves it shows here (docs/identification.md, the multisine)."""
     _lab_predict(SHARED / "simwithinitpres1multisine.csv.gz")
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared lab elbow logs are not here")
+def test_the_lab_robot_predicts_a_co_contraction_log_as_documented():
+    """A co-contraction log (never trained on): the documented misfit at another pressure
+    sum (docs/identification.md, the co-contraction logs)."""
+    _lab_predict(SHARED / "compliancetestinitpres2step15.csv.gz")
