@@ -86,6 +86,16 @@ class StreamingFake:
     def close(self) -> None:
         self._quit.set()
         self._thread.join(2.0)
+        # what the host sent last (its safe command on the way out) may still wait in the
+        # socket when the thread stops, on a loaded machine: read it before closing
+        self.sock.setblocking(False)
+        try:
+            while True:
+                d, _ = self.sock.recvfrom(2048)
+                if d[:2] == b"11":
+                    self.commands.append((time.perf_counter(), struct.unpack("<16H", d[2:])))
+        except (BlockingIOError, OSError):
+            pass
         self.sock.close()
 
 

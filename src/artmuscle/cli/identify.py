@@ -136,7 +136,7 @@ def register(app: typer.Typer) -> None:
 
         def go() -> None:
             from artmuscle.config import robot_config
-            from artmuscle.errors import SolverError, check_range
+            from artmuscle.errors import check_range
             from artmuscle.identify import fit as fit_mod
             from artmuscle.identify.params import free_parameters
 
@@ -170,19 +170,29 @@ def register(app: typer.Typer) -> None:
                 holdout_approach=held_approach)
             doc = _write_outputs(cfg, res, out_dir, robot, tuple(names[i] for i in moving))
             doc["decimated"] = thinned
-            if out_dir is not None:
-                (out_dir / "identify.json").write_text(
-                    json.dumps(to_jsonable(doc), indent=2) + "\n", encoding="utf-8")
-            _warn_fit(doc, res.converged, max_relative_std)
-            if json_out:
-                emit_json(doc)
-            else:
-                _print_table(doc)
-            if "robot_error" in doc:  # after the fit's outputs: a failure, exit 1
-                raise SolverError(f"{doc['robot_error']} (no robot.toml written; "
-                                  "identify.json and the plots hold the fit)")
+            _emit(doc, out_dir, json_out, res.converged, max_relative_std)
 
         run_command(go)
+
+
+def _emit(doc: dict, out_dir: Path | None, json_out: bool, converged: bool,
+          max_relative_std: float) -> None:
+    """``identify.json`` (with ``--out``), the warnings, the JSON or the table; then, if the
+    fitted values made no valid robot (``robot_error``), the failure (exit 1), the fit's
+    outputs already written."""
+    from artmuscle.errors import SolverError
+
+    if out_dir is not None:
+        (out_dir / "identify.json").write_text(
+            json.dumps(to_jsonable(doc), indent=2) + "\n", encoding="utf-8")
+    _warn_fit(doc, converged, max_relative_std)
+    if json_out:
+        emit_json(doc)
+    else:
+        _print_table(doc)
+    if "robot_error" in doc:
+        raise SolverError(f"{doc['robot_error']} (no robot.toml written; identify.json and "
+                          "the plots hold the fit)")
 
 
 def _read_all(reading, args: list[str], arm, specs) -> tuple[list, list]:
