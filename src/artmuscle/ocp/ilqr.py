@@ -174,7 +174,7 @@ def _tm(A: Array, B: Array) -> Array:
 
 
 #: the dynamics' curvature of the Newton model (``second_order``): through the step, or the
-#: continuous dynamics' at the step's midpoint times ``dt`` (about 4x cheaper; docs/ilqr.md)
+#: continuous dynamics' at the step's midpoint times ``dt`` (about 5x cheaper; docs/ilqr.md)
 CURVATURES = ("exact", "midpoint")
 _UNROLL_MAX = 6  # unroll the free-block elimination up to this many controls
 
@@ -816,8 +816,9 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
         curvature: how the Newton model gets the dynamics' curvature (static; with
             ``second_order``): ``"exact"`` (``jax.hessian`` through the step) or
             ``"midpoint"`` (the continuous dynamics' at each step's midpoint, times ``dt``;
-            about 4x cheaper, an ``O(dt^2)`` approximation of the model, not of the
-            gradient: a converged solve is the same KKT point).
+            about 5x cheaper, an ``O(dt^2)`` approximation of the model, not of the
+            gradient: a converged solve is a KKT point of the same problem, though not
+            always the exact model's local optimum).
         line_search_batch: step sizes tried at once in the line search (static): one
             vmapped forward pass per round of this many ``alphas``, the largest acceptable
             one taken (the same step as trying them one by one). For problems whose full

@@ -171,7 +171,8 @@ class RK4Discretisation(DiscreteDynamics):
 
         For the Newton model of iLQR (``curvature="midpoint"``, :mod:`artmuscle.ocp.ilqr`):
         only the model's curvature changes, the gradient stays exact, so a converged solve
-        is the same KKT point. On ``max-joint-speed`` (N = 100) it costs about a quarter of
+        is a KKT point of the same problem (not always the exact model's: another local
+        optimum can be nearer). On ``max-joint-speed`` (N = 100) it costs about a fifth of
         ``jax.hessian`` through the step (docs/ilqr.md).
         """
         nx = x.shape[0]
