@@ -39,6 +39,10 @@ import os
 import sys
 import time
 
+#: ``XLA_FLAGS`` as this benchmark started, before :func:`artmuscle.setup` adds its own: a
+#: ``--baseline-src`` checkout runs with the flags its own code sets
+_XLA_FLAGS_AT_START = os.environ.get("XLA_FLAGS", "")
+
 
 def _limit_cores(n: int) -> None:
     flags = os.environ.get("XLA_FLAGS", "")
@@ -157,9 +161,9 @@ def build_problem(system: str, N: int = 100, dt_s: float = 0.01):
 
 
 #: Step sizes per line-search round (``ilqr.solve(line_search_batch=...)``) of each system
-#: unless ``--line-search-batch`` is given: the 7-DoF arm rarely takes the full step, and a
-#: vmapped round of 4 costs 1.15x one forward pass there (48 vs 42 ms, one run).
-LINE_SEARCH_BATCH = {"thesis_arm_7dof": 4}
+#: unless ``--line-search-batch`` is given: one everywhere since the rollout loops are
+#: compiled whole (7-DoF: 174-194 ms per iteration against 221-224 with 4; docs/ilqr.md)
+LINE_SEARCH_BATCH: dict[str, int] = {}
 
 
 def run(system: str, iters: int, repeat: int, batch: int | None = None) -> dict:
@@ -219,7 +223,8 @@ def _baseline(src: str, name: str, case: str, repeat: int) -> dict:
     import json
     import subprocess
 
-    env = {**os.environ, "PYTHONPATH": src, "ARTMUSCLE_COMPILE_CACHE": "0"}
+    env = {**os.environ, "PYTHONPATH": src, "ARTMUSCLE_COMPILE_CACHE": "0",
+           "XLA_FLAGS": _XLA_FLAGS_AT_START}
     proc = subprocess.run([sys.executable, "-c", _BASELINE, name, case, str(repeat)],
                           env=env, capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])

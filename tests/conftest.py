@@ -23,6 +23,11 @@ if os.environ.get("ARTMUSCLE_TEST_XLA_DEFAULT") != "1" and \
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                + " --xla_backend_optimization_level=0").strip()
 
+# XLA:CPU compiles the loops whole, as artmuscle.setup() sets it for users and the CLI
+import artmuscle  # imports no JAX
+
+os.environ["XLA_FLAGS"] = artmuscle.xla_flags_with_small_loops(os.environ.get("XLA_FLAGS", ""))
+
 import jax
 import pytest
 

@@ -54,7 +54,53 @@ def test_every_export_resolves(name):
 
 
 def test_all_lists_exactly_the_lazy_names():
-    assert sorted(artmuscle.__all__) == sorted(["__version__", "setup", *artmuscle._LAZY])
+    assert sorted(artmuscle.__all__) == sorted(["__version__", "setup",
+                                                "xla_flags_with_small_loops", *artmuscle._LAZY])
+
+
+def test_the_small_loop_option_joins_the_flags_without_overriding_a_users():
+    option = f"xla_cpu_small_while_loop_byte_threshold={artmuscle.SMALL_LOOP_BYTES}"
+    assert artmuscle.xla_flags_with_small_loops("") == f"--xla_backend_extra_options={option}"
+    assert (artmuscle.xla_flags_with_small_loops("--xla_force_host_platform_device_count=2")
+            == f"--xla_force_host_platform_device_count=2 --xla_backend_extra_options={option}")
+    assert (artmuscle.xla_flags_with_small_loops("--xla_backend_extra_options=a=1 --b=2")
+            == f"--xla_backend_extra_options=a=1,{option} --b=2")
+    mine = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1024"
+    assert artmuscle.xla_flags_with_small_loops(mine) == mine
+
+
+#: Compiles a 3-step RK4 rollout of the 7-DoF arm after artmuscle.setup() and prints how many
+#: of its loops XLA:CPU made one kernel ("xla_cpu_small_call" calls).
+_COUNT_SMALL_CALLS = """
+import artmuscle
+artmuscle.setup(compilation_cache=False)
+import jax, jax.numpy as jnp
+from artmuscle.model.arm import rk4
+arm = artmuscle.load_robot("thesis_arm_7dof")
+u = jnp.full((3, arm.n_muscles), 2e5)
+def roll(us):
+    return jax.lax.scan(lambda x, ui: (rk4(arm.dynamics, 0.0, x, ui, 0.002), None),
+                        arm.make_state(jnp.zeros(arm.n_joints)), us)[0]
+print(jax.jit(roll).lower(u).compile().as_text().count("xla_cpu_small_call"))
+"""
+
+
+@pytest.mark.parametrize("flags, compiled_whole", [
+    ("--xla_backend_optimization_level=0", True),
+    ("--xla_backend_optimization_level=0 --xla_backend_extra_options="
+     "xla_cpu_small_while_loop_byte_threshold=1024", False)])
+def test_setup_makes_xla_compile_the_arms_rollout_loop_whole(flags, compiled_whole):
+    """The 7-DoF arm's step (3D mass matrix, Newton-Euler) holds no operation that keeps
+    XLA:CPU from compiling a loop of it as one kernel, and setup() asks for that; XLA's own
+    1024-byte default leaves the loop to one runtime call per operation."""
+    import os
+
+    env = {**os.environ, "XLA_FLAGS": flags}
+    res = subprocess.run([sys.executable, "-c", _COUNT_SMALL_CALLS], capture_output=True,
+                         text=True, timeout=600, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    calls = int(res.stdout.strip().splitlines()[-1])
+    assert (calls > 0) == compiled_whole, calls
 
 
 def test_unknown_attribute_is_an_attribute_error():

@@ -38,7 +38,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 }
 
 __all__ = [  # noqa: RUF022 (the version and setup first, then the lazy names sorted)
-    "__version__", "setup",
+    "__version__", "setup", "xla_flags_with_small_loops",
     "Arm", "chain_to_mjcf", "embedded_robots", "identify", "inverse_statics", "load_robot",
     "read_log", "robot_config", "rollout", "simulate", "solve_task", "static_equilibrium",
     "step_response", "tasks",
@@ -71,8 +71,36 @@ def __dir__() -> list[str]:
     return sorted({*globals(), *_LAZY})
 
 
+#: XLA:CPU compiles a while loop (``lax.scan``, ``fori_loop``, ``while_loop``) as one kernel
+#: when its estimated memory traffic is below this many bytes, and otherwise runs its body as
+#: one runtime call per fused operation. XLA's default, 1024 bytes, leaves a rollout of the
+#: arm paying that call on each of its hundreds of small operations at every step; above
+#: every loop artmuscle runs, it compiles them whole (7-DoF split-step rollout, 100 steps:
+#: 19.1 -> 3.4 ms; docs/ilqr.md). ``XLA_FLAGS`` that already name the option keep theirs.
+SMALL_LOOP_BYTES = 10**9
+_SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+
+
+def xla_flags_with_small_loops(flags: str, threshold_bytes: int = SMALL_LOOP_BYTES) -> str:
+    """``flags`` (an ``XLA_FLAGS`` value) with :data:`SMALL_LOOP_BYTES` as XLA:CPU's small-loop
+    threshold, added to ``--xla_backend_extra_options`` (a comma-separated list); unchanged
+    when it already sets the option."""
+    if _SMALL_LOOP_OPTION in flags:
+        return flags
+    option = f"{_SMALL_LOOP_OPTION}={int(threshold_bytes)}"
+    parts = flags.split()
+    for i, part in enumerate(parts):
+        if part.startswith("--xla_backend_extra_options="):
+            parts[i] = f"{part},{option}"
+            return " ".join(parts)
+    return " ".join([*parts, f"--xla_backend_extra_options={option}"])
+
+
 def setup(x64: bool = True, compilation_cache: bool = True) -> None:
-    """Configure JAX for artmuscle: 64-bit floats and a persistent compilation cache.
+    """Configure JAX for artmuscle: 64-bit floats, a persistent compilation cache, and
+    XLA:CPU's loops compiled whole (:data:`SMALL_LOOP_BYTES`).
+
+    Call it before the first computation: XLA reads its flags when JAX starts its backend.
 
     Args:
         x64: turn on ``jax_enable_x64`` (model code is written and tested in float64).
@@ -84,6 +112,7 @@ def setup(x64: bool = True, compilation_cache: bool = True) -> None:
     import os
     from pathlib import Path
 
+    os.environ["XLA_FLAGS"] = xla_flags_with_small_loops(os.environ.get("XLA_FLAGS", ""))
     import jax
 
     if x64:

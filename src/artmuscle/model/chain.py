@@ -193,8 +193,11 @@ def _mass_matrix(chain: Chain, f: Frames) -> Array:
     jw = f.axes[None, :, :] * lower[:, :, None]
     rot_t = jnp.swapaxes(f.rotations, -1, -2)
     inertia_world = f.rotations @ chain.link_inertia_kg_m2 @ rot_t  # (i, 3, 3)
-    m = jnp.einsum("i,ija,ika->jk", chain.link_mass_kg, jv, jv)
-    m = m + jnp.einsum("ija,iab,ikb->jk", jw, inertia_world, jw)
+    i_jw = jnp.swapaxes(inertia_world @ jnp.swapaxes(jw, 1, 2), 1, 2)  # (i, k, a)
+    # sums of broadcast products, not one dot over two contracted axes (einsum): XLA:CPU
+    # does not compile a loop holding such a dot into one kernel (artmuscle.SMALL_LOOP_BYTES)
+    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * jv[:, :, None, :] * jv[:, None, :, :]
+                + jw[:, :, None, :] * i_jw[:, None, :, :], axis=(0, 3))
     j_ee = jnp.cross(f.axes, f.ee[None, :] - f.origins)  # (j, 3)
     return m + chain.load_mass_kg * (j_ee @ j_ee.T)
 

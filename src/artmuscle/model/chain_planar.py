@@ -98,7 +98,7 @@ def planar_frames(chain: Chain, q: Array) -> PlanarFrames:
     signs = chain.joint_axes @ a
     offsets = chain.joint_offsets_m @ basis
     com_local = chain.link_com_m @ basis
-    inertia = jnp.einsum("a,iab,b->i", a, chain.link_inertia_kg_m2, a)
+    inertia = chain.link_inertia_kg_m2 @ a @ a  # a^T I_i a (one axis contracted per dot)
     theta = jnp.cumsum(signs * q)
     cos, sin = jnp.cos(theta), jnp.sin(theta)
     origins, coms = [], []

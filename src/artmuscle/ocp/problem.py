@@ -139,7 +139,6 @@ class RK4Discretisation(DiscreteDynamics):
             return k, fx, fu
 
         a_next, a_this, weights = rk4_tableau(dtype)
-        du_dz = jnp.concatenate([jnp.zeros((nu, nx), dtype), jnp.eye(nu, dtype=dtype)], 1)
 
         def substep(carry, i_sub):
             x0, dx0 = damping(*carry)  # state and its Jacobian d x / d z, (nx, nx + nu)
@@ -149,7 +148,7 @@ class RK4Discretisation(DiscreteDynamics):
                 xi, dxi, acc, dacc = c
                 an, at, w = coef
                 k, fx, fu = rate_and_jacobian(t0 + at * h, xi)
-                dk = fx @ dxi + fu @ du_dz
+                dk = (fx @ dxi).at[:, nx:].add(fu)  # fu enters the u columns (no dot)
                 return (x0 + an * h * k, dx0 + an * h * dk, acc + w * k, dacc + w * dk), None
 
             init = (x0, dx0, jnp.zeros_like(x0), jnp.zeros_like(dx0))

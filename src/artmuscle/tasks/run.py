@@ -25,16 +25,12 @@ from artmuscle.tasks.metrics import (
     limit_violation_rad,
     stiffness_profiles,
 )
-from artmuscle.tasks.problems import Task, split_damping
+from artmuscle.tasks.problems import Task
 from artmuscle.tasks.registry import definition
 
 #: RK4's stability limit on the real axis, ``|h lambda|`` (the braid check of
 #: :meth:`TaskOutcome.braid_step_ratio`).
 RK4_STABILITY_LIMIT = 2.785
-
-#: Step sizes per line-search round where the tasks use the split step (7-DoF): a vmapped
-#: round of 4 forward passes costs 1.15x one there (48 vs 42 ms, one run; ``ilqr.solve``).
-WIDE_LINE_SEARCH_BATCH = 4
 
 
 @dataclass
@@ -140,12 +136,12 @@ def task_solver_options(task: Task) -> dict[str, Any]:
     solved (:func:`solve_task`, the hardware plans, the MPC's nominal plan, the oracle, the
     design sweeps): its registry entry's
     (:attr:`~artmuscle.tasks.registry.TaskDef.solver_options`, e.g. max-joint-speed's
-    second-order model) and, where its step is the split one (the 7-DoF arm above 5 ms),
-    ``line_search_batch=WIDE_LINE_SEARCH_BATCH``."""
-    options = dict(definition(task).solver_options)
-    if split_damping(task.arm, float(task.ocp.dt_s)):  # 7-DoF: the full step rarely holds
-        options.setdefault("line_search_batch", WIDE_LINE_SEARCH_BATCH)
-    return options
+    second-order model). The line search tries one step size at a time on every arm: with
+    the rollout loop compiled whole (:data:`artmuscle.SMALL_LOOP_BYTES`) a 7-DoF forward
+    pass costs 2.5 ms and a vmapped round of 4 (not a loop XLA compiles whole) 54 ms, and
+    ``bench_ilqr --system thesis_arm_7dof`` ran 174-194 against 221-224 ms per iteration
+    with 4 (2026-12-24, the same 42 iterations)."""
+    return dict(definition(task).solver_options)
 
 
 def solve_task(task: Task, *, seed: int = 0, max_iter: int = 200,
