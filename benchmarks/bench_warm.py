@@ -51,21 +51,26 @@ def _run(python: str, src: Path, cache: Path, out: Path, args: list[str]) -> flo
     return wall
 
 
-def measure(python: str, src: Path, names: list[str],
-            repeat: int) -> dict[str, tuple[float, list[float]]]:
-    """``{command: (cold s, [warm s, ...])}`` for the tree at ``src`` run by ``python``, from
-    empty caches."""
-    result = {}
-    with tempfile.TemporaryDirectory(prefix="bench_warm_") as tmp:
-        cache = Path(tmp) / "cache"
-        for name in names:
-            out = Path(tmp) / name
-            cold = _run(python, src, cache, out, COMMANDS[name])
-            warm = [_run(python, src, cache, out, COMMANDS[name]) for _ in range(repeat)]
-            result[name] = (cold, warm)
-            print(f"  {python} {src}: {name} cold {cold:.1f} s, warm "
-                  f"{', '.join(f'{w:.1f}' for w in warm)} s", file=sys.stderr)
-    return result
+def measure(trees: dict[str, tuple[str, Path]], names: list[str], repeat: int,
+            tmp: Path) -> dict[str, dict[str, tuple[float, list[float]]]]:
+    """``{tree: {command: (cold s, [warm s, ...])}}`` for each ``tree: (python, src)`` from
+    its own empty caches under ``tmp``. The warm runs alternate between the trees (a
+    machine whose speed drifts drifts for both)."""
+    rows: dict[str, dict[str, tuple[float, list[float]]]] = {label: {} for label in trees}
+    for name in names:
+        colds, warms = {}, {label: [] for label in trees}
+        for label, (python, src) in trees.items():
+            colds[label] = _run(python, src, tmp / label / "cache", tmp / label / name,
+                                COMMANDS[name])
+        for _ in range(repeat):
+            for label, (python, src) in trees.items():
+                warms[label].append(_run(python, src, tmp / label / "cache",
+                                         tmp / label / name, COMMANDS[name]))
+        for label, (python, src) in trees.items():
+            rows[label][name] = (colds[label], warms[label])
+            print(f"  {python} {src}: {name} cold {colds[label]:.1f} s, warm "
+                  f"{', '.join(f'{w:.1f}' for w in warms[label])} s", file=sys.stderr)
+    return rows
 
 
 def main() -> None:
@@ -78,18 +83,18 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=2, help="warm runs per command")
     a = p.parse_args()
     names = [n for n in COMMANDS if n in a.only] if a.only else list(COMMANDS)
-    trees = {"this tree": (sys.executable, SRC)}
+    trees = {"this_tree": (sys.executable, SRC)}
     if a.baseline_src or a.baseline_python:
         trees["baseline"] = (a.baseline_python or sys.executable, a.baseline_src or SRC)
-    rows = {label: measure(python, src, names, a.repeat)
-            for label, (python, src) in trees.items()}
+    with tempfile.TemporaryDirectory(prefix="bench_warm_") as tmp:
+        rows = measure(trees, names, a.repeat, Path(tmp))
     print(f"{'command':<11} {'tree':<10} {'cold s':>7} {'warm s (median)':>16}")
     for name in names:
         for label in trees:
             cold, warm = rows[label][name]
             print(f"{name:<11} {label:<10} {cold:>7.1f} {statistics.median(warm):>16.1f}")
         if "baseline" in trees:
-            base, this = rows["baseline"][name], rows["this tree"][name]
+            base, this = rows["baseline"][name], rows["this_tree"][name]
             ratio = statistics.median(base[1]) / statistics.median(this[1])
             print(f"{name:<11} {'speed-up':<10} {base[0] / this[0]:>6.2f}x {ratio:>15.2f}x")
 

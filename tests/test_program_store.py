@@ -167,3 +167,71 @@ def test_a_second_process_loads_the_solver_and_traces_almost_nothing(tmp_path):
     assert warm["traces"] <= 4 < cold["traces"], runs
     assert warm["cost"] == cold["cost"]
     assert len(list((tmp_path / "artmuscle" / "programs").glob("ilqr-*.jaxexport"))) == 3
+
+
+@pytest.fixture
+def fresh_process(monkeypatch):
+    """The module's per-process lists emptied, as in a new process."""
+    monkeypatch.setattr(program_store, "_USED", [])
+    monkeypatch.setattr(program_store, "_PREFETCHED", {})
+    yield
+    program_store.stop_prefetch()
+
+
+def test_a_remembered_command_prefetches_its_programs_for_the_next_run(store, fresh_process,
+                                                                      monkeypatch):
+    p, y = _Params(jnp.linspace(0.0, 1.0, 5), 2.0), jnp.ones(5)
+    first = StoredProgram(_fn, "t", _template)
+    first(p, y)
+    program_store.remember_programs("task reach --json")
+    (record,) = (store / "commands").glob("*.txt")
+    assert record.read_text().split() == [f.name for f in store.glob("t-*.jaxexport")]
+    monkeypatch.setattr(program_store, "_USED", [])  # a later process
+    assert program_store.prefetch_programs("task other --json") == 0  # another command
+    assert program_store.prefetch_programs("task reach --json") == 1
+    for future in program_store._PREFETCHED.values():
+        assert future.result(timeout=120) is not None  # loaded before the call asks for it
+    second = StoredProgram(_fn, "t", _template)
+    p2 = _Params(jnp.linspace(1.0, 2.0, 5), 2.0)
+    _same(second(p2, y), eqx.filter_jit(_fn)(p2, y))
+    assert second.prefetched == 1 and second.loads == 1 and second.stores == 0
+
+
+def test_a_prefetch_of_a_lost_file_or_an_unused_program_changes_nothing(store, fresh_process):
+    p, y = _Params(jnp.linspace(0.0, 1.0, 5), 2.0), jnp.ones(5)
+    StoredProgram(_fn, "t", _template)(p, y)
+    program_store.remember_programs("c")
+    (path,) = store.glob("t-*.jaxexport")
+    path.write_bytes(b"not a program")  # corrupt after it was remembered
+    program_store._USED.clear()
+    assert program_store.prefetch_programs("c") == 1
+    prog = StoredProgram(_fn, "t", _template)
+    _same(prog(p, y), eqx.filter_jit(_fn)(p, y))  # stored anew, not taken from the prefetch
+    assert prog.prefetched == 0 and prog.stores == 1
+    program_store.remember_programs("c")
+    program_store._USED.clear()
+    assert program_store.prefetch_programs("c") == 1
+    program_store.stop_prefetch()  # never asked for: dropped
+    assert program_store._PREFETCHED == {}
+
+
+def test_the_command_key_ignores_where_the_outputs_go():
+    from artmuscle.cli._common import command_key
+
+    assert command_key(["task", "reach", "--out", "a", "--json"]) == \
+        command_key(["task", "reach", "--out=b", "--json"]) == "task reach --json"
+    assert command_key(["task", "reach", "--log", "x.csv"]) == "task reach"
+    assert command_key(["task", "reach", "--seed", "1"]) != command_key(["task", "reach"])
+
+
+def test_a_program_the_prefetch_has_not_started_is_loaded_by_the_caller(store, fresh_process):
+    from concurrent.futures import Future
+
+    p, y = _Params(jnp.linspace(0.0, 1.0, 5), 2.0), jnp.ones(5)
+    StoredProgram(_fn, "t", _template)(p, y)
+    (path,) = store.glob("t-*.jaxexport")
+    queued = Future()  # still waiting in the prefetch thread's queue
+    program_store._PREFETCHED[path.name] = queued
+    prog = StoredProgram(_fn, "t", _template)
+    _same(prog(p, y), eqx.filter_jit(_fn)(p, y))
+    assert queued.cancelled() and prog.loads == 1 and prog.prefetched == 0

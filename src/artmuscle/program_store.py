@@ -18,6 +18,14 @@ trace (under ``grad``, ``vmap`` or ``jit``, the stored program is not differenti
 batchable). The output's tree structure is
 rebuilt from ``out_template`` (a cheap, trace-free instance of the output type), checked
 against the real output when the program is stored.
+
+**Prefetch.** Loading a large program's executable from JAX's cache takes about a second
+(the iLQR chunk of ``task max-joint-speed``: one object file per XLA kernel to link) and
+releases the GIL. :func:`remember_programs` writes, at the end of a command, which stored
+programs it used; :func:`prefetch_programs` loads them on a background thread at the start
+of the same command in a later process, while the main thread imports and builds. A
+prefetched program is used only by the call whose exact key names its file; one the command
+does not ask for again costs the background thread's time and nothing else.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ import os
 import re
 import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -35,7 +44,8 @@ from typing import Any
 import equinox as eqx
 import jax
 
-__all__ = ["StoredProgram", "program_dir"]
+__all__ = ["StoredProgram", "prefetch_programs", "program_dir", "remember_programs",
+           "stop_prefetch"]
 
 #: Suffix of the stored files; ``<dir>/<name>-<key>.jaxexport``.
 SUFFIX = ".jaxexport"
@@ -45,6 +55,13 @@ MAX_STORE_BYTES = 512 * 2**20
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 #: Marks a key whose program jax.export refused or whose output the template misses.
 _UNSTORABLE = object()
+#: File names of the programs this process loaded or stored, in order of first use.
+_USED: list[str] = []
+#: Programs being loaded by the prefetch thread: file name -> future of the program (None
+#: when it could not be loaded).
+_PREFETCHED: dict[str, Future] = {}
+_PREFETCH_STOP = threading.Event()
+_PREFETCH_THREADS: list[threading.Thread] = []
 
 
 def program_dir() -> Path | None:
@@ -104,6 +121,7 @@ class StoredProgram:
         self._lock = threading.Lock()
         self.stores = 0  # programs exported by this process (for tests)
         self.loads = 0  # programs deserialised from disk by this process
+        self.prefetched = 0  # of those, loaded by the prefetch thread
 
     def __call__(self, *args: Any) -> Any:
         directory = program_dir()
@@ -137,15 +155,24 @@ class StoredProgram:
         with self._lock:
             if key in self._loaded:
                 return self._loaded[key]
-            try:
-                exported = export.deserialize(bytearray(path.read_bytes()))
+            future = _PREFETCHED.pop(path.name, None)
+            # not started by the prefetch thread: cancelled, loaded here instead of waited for
+            program = None if future is None or future.cancel() else future.result()
+            if program is None:
+                try:
+                    program = _compiled(export.deserialize(bytearray(path.read_bytes())))
+                except Exception:  # absent, unreadable or corrupt: store it anew
+                    exported = self._store(path, static, dynamic_def, avals)
+                    # a refusal is remembered, so that the export is not traced again
+                    program = _UNSTORABLE if exported is None else _compiled(exported)
+                else:
+                    self.loads += 1
+            else:
                 self.loads += 1
+                self.prefetched += 1
+            if program is not _UNSTORABLE:
                 _touch(path)
-            except Exception:  # absent, unreadable or corrupt: store it anew
-                exported = self._store(path, static, dynamic_def, avals)
-            # one jit: repeated calls skip re-lowering; a refusal is remembered, so that the
-            # export is not traced again on every call
-            program = _UNSTORABLE if exported is None else jax.jit(exported.call)
+                _USED.append(path.name)
             self._loaded[key] = program
             return program
 
@@ -178,6 +205,90 @@ class StoredProgram:
         except OSError:  # read-only cache: use it in this process only
             pass
         return exported
+
+
+def _compiled(exported: Any) -> Any:
+    """The executable of an exported program (from JAX's cache when it holds it); called
+    with the flat array leaves."""
+    return jax.jit(exported.call).lower(*exported.in_avals).compile()
+
+
+def _command_file(command: str) -> Path | None:
+    directory = program_dir()
+    if directory is None:
+        return None
+    digest = hashlib.sha256(f"{_runtime_key()}\n{command}".encode()).hexdigest()[:32]
+    return directory / "commands" / f"{digest}.txt"
+
+
+def remember_programs(command: str) -> None:
+    """Record the stored programs this process used, for :func:`prefetch_programs` of the
+    same ``command`` (any string naming what was run) in a later process."""
+    path = _command_file(command)
+    names = list(dict.fromkeys(_USED))
+    if path is None or not names:
+        return
+    text = "\n".join(names) + "\n"
+    with contextlib.suppress(OSError):
+        if path.exists() and path.read_text() == text:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+
+
+def prefetch_programs(command: str) -> int:
+    """Start loading, on a background thread, the programs ``command`` used the last time
+    (:func:`remember_programs`); returns how many are queued. Call after
+    :func:`artmuscle.setup` and pair with :func:`stop_prefetch`."""
+    path = _command_file(command)
+    try:
+        names = [n for n in path.read_text().split() if n.endswith(SUFFIX)] if path else []
+    except OSError:
+        return 0
+    directory = path.parent.parent
+    sizes = {}
+    for name in names:
+        with contextlib.suppress(OSError):
+            sizes[name] = (directory / name).stat().st_size
+    # the largest first: the main thread loads a small one itself sooner than it would wait
+    queued = [(name, Future()) for name in sorted(sizes, key=sizes.get, reverse=True)
+              if name not in _PREFETCHED]
+    if not queued:
+        return 0
+    for name, future in queued:
+        _PREFETCHED[name] = future
+
+    def load_all() -> None:
+        from jax import export
+
+        for name, future in queued:
+            if _PREFETCH_STOP.is_set() or not future.set_running_or_notify_cancel():
+                continue  # stopping, or the main thread took it
+            try:
+                program = _compiled(export.deserialize(
+                    bytearray((directory / name).read_bytes())))
+            except Exception:  # gone or corrupt: the caller loads or stores it itself
+                program = None
+            future.set_result(program)
+
+    thread = threading.Thread(target=load_all, name="artmuscle-prefetch", daemon=True)
+    _PREFETCH_THREADS.append(thread)
+    thread.start()
+    return len(queued)
+
+
+def stop_prefetch() -> None:
+    """Let the prefetch thread skip what is left and wait for it (a thread still inside
+    XLA when the interpreter exits could crash it); unused prefetched programs are
+    dropped."""
+    _PREFETCH_STOP.set()
+    for thread in _PREFETCH_THREADS:
+        thread.join()
+    _PREFETCH_THREADS.clear()
+    _PREFETCHED.clear()
+    _PREFETCH_STOP.clear()
 
 
 def _touch(path: Path) -> None:

@@ -7,9 +7,11 @@ warnings go to stderr. Exit 0 on success, 2 on bad input, 1 on failure.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import json
 import math
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -105,10 +107,51 @@ def cli_errors() -> Iterator[None]:
         raise typer.Exit(1) from None
 
 
-def run_command(fn: Callable[[], None]) -> None:
-    """Set up JAX (x64, compilation cache) and run ``fn`` with the CLI's error mapping."""
-    import artmuscle
+#: Options whose values name output paths: left out of a command's key for the program
+#: prefetch (the same solve written elsewhere uses the same programs).
+_OUTPUT_OPTIONS = ("--out", "--log")
 
+
+def command_key(argv: list[str]) -> str:
+    """What a command line computes, for :func:`artmuscle.program_store.prefetch_programs`:
+    its arguments without the values of :data:`_OUTPUT_OPTIONS`."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg in _OUTPUT_OPTIONS:
+            skip = True
+        elif not arg.startswith(tuple(f"{o}=" for o in _OUTPUT_OPTIONS)):
+            kept.append(arg)
+    return " ".join(kept)
+
+
+def import_in_background(module: str) -> threading.Thread:
+    """Start importing ``module`` on a daemon thread and return it. For a module the command
+    needs only at its end (matplotlib for the plots, 0.6-1.0 s): the import then runs while
+    the main thread waits on XLA (loading or running a compiled program releases the GIL),
+    and the command's own ``import`` later finds it done (or waits on the import lock)."""
+    thread = threading.Thread(target=importlib.import_module, args=(module,),
+                              name=f"import-{module}", daemon=True)
+    thread.start()
+    return thread
+
+
+def run_command(fn: Callable[[], None]) -> None:
+    """Set up JAX (x64, compilation cache) and run ``fn`` with the CLI's error mapping.
+
+    The stored programs the command used are remembered under its :func:`command_key`, and
+    the next run of the same command loads them in the background while it imports and
+    builds (:mod:`artmuscle.program_store`)."""
+    import artmuscle
+    from artmuscle import program_store
+
+    key = command_key(sys.argv[1:])
     with cli_errors():
         artmuscle.setup()
-        fn()
+        program_store.prefetch_programs(key)
+        try:
+            fn()
+        finally:
+            program_store.stop_prefetch()
+        program_store.remember_programs(key)

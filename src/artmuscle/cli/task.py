@@ -16,6 +16,7 @@ from artmuscle.cli._common import (
     RobotOption,
     emit_json,
     err_console,
+    import_in_background,
     out_console,
     parse_floats,
     prepare_out,
@@ -176,6 +177,7 @@ def task(
         if substeps != 1:
             t = with_substeps(t, substeps)
         out_dir = prepare_out(out or Path("out") / name)
+        import_in_background("artmuscle.report.figures")  # while the solver loads and runs
         with IterationProgress(max_iter, f"{name} ({case})") as bar:
             outcome = solve_task(t, seed=seed, max_iter=max_iter, callback=bar)
         compare = None
@@ -261,6 +263,7 @@ def demo(
         from artmuscle.report.demo import run_demo
 
         out_dir = prepare_out(out)
+        import_in_background("artmuscle.report.figures")  # while the solver loads and runs
         with IterationProgress(200, "throw (independent)") as bar:
             doc = run_demo(out_dir, robot=robot, seed=seed, callback=bar)
         (out_dir / "summary.json").write_text(json.dumps(to_jsonable(doc), indent=2))

@@ -89,7 +89,8 @@ def plot_task(path: Path, ts: np.ndarray, xs: np.ndarray, pdes_pa: np.ndarray,
         if ax.get_legend_handles_labels()[0]:  # the hand-speed axis has no labelled line
             ax.legend(fontsize=7, ncol=2, loc="best")
     fig.suptitle(title)
-    fig.tight_layout()
+    # fixed margins: tight_layout measured every tick label first (0.4 of the 0.8 s)
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.95, bottom=0.05, hspace=0.12)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
