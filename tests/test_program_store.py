@@ -125,6 +125,8 @@ def test_without_the_compilation_cache_nothing_is_stored(tmp_path, monkeypatch):
     p, y = _Params(jnp.ones(2), 1.0), jnp.ones(2)
     _same(prog(p, y), eqx.filter_jit(_fn)(p, y))
     assert prog.stores == 0 and prog.loads == 0
+    program_store.remember_programs("c")  # nowhere to write: nothing happens
+    assert program_store.prefetch_programs("c") == 0
 
 
 _SECOND_PROCESS = textwrap.dedent("""

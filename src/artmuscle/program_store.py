@@ -243,9 +243,11 @@ def prefetch_programs(command: str) -> int:
     (:func:`remember_programs`); returns how many are queued. Call after
     :func:`artmuscle.setup` and pair with :func:`stop_prefetch`."""
     path = _command_file(command)
+    if path is None:  # no cache
+        return 0
     try:
-        names = [n for n in path.read_text().split() if n.endswith(SUFFIX)] if path else []
-    except OSError:
+        names = [n for n in path.read_text().split() if n.endswith(SUFFIX)]
+    except OSError:  # never run before
         return 0
     directory = path.parent.parent
     sizes = {}
