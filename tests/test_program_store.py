@@ -197,6 +197,8 @@ def test_a_remembered_command_prefetches_its_programs_for_the_next_run(store, fr
     p2 = _Params(jnp.linspace(1.0, 2.0, 5), 2.0)
     _same(second(p2, y), eqx.filter_jit(_fn)(p2, y))
     assert second.prefetched == 1 and second.loads == 1 and second.stores == 0
+    # the same command again in this process: its programs are here already
+    assert program_store.prefetch_programs("task reach --json") == 0
 
 
 def test_a_prefetch_of_a_lost_file_or_an_unused_program_changes_nothing(store, fresh_process):

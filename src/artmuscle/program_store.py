@@ -255,8 +255,10 @@ def prefetch_programs(command: str) -> int:
         with contextlib.suppress(OSError):
             sizes[name] = (directory / name).stat().st_size
     # the largest first: the main thread loads a small one itself sooner than it would wait
+    # (a program this process already has is never asked for from disk again)
+    loaded = set(_USED)
     queued = [(name, Future()) for name in sorted(sizes, key=sizes.get, reverse=True)
-              if name not in _PREFETCHED]
+              if name not in _PREFETCHED and name not in loaded]
     if not queued:
         return 0
     for name, future in queued:
