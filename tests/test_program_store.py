@@ -239,3 +239,14 @@ def test_a_program_the_prefetch_has_not_started_is_loaded_by_the_caller(store, f
     prog = StoredProgram(_fn, "t", _template)
     _same(prog(p, y), eqx.filter_jit(_fn)(p, y))
     assert queued.cancelled() and prog.loads == 1 and prog.prefetched == 0
+
+
+def test_a_background_import_is_done_when_the_command_returns(monkeypatch):
+    import sys as _sys
+
+    from artmuscle.cli import _common
+
+    monkeypatch.delitem(_sys.modules, "colorsys", raising=False)
+    monkeypatch.setattr(_sys, "argv", ["artmuscle", "info"])
+    _common.run_command(lambda: _common.import_in_background("colorsys"))
+    assert "colorsys" in _sys.modules and _common._BACKGROUND_IMPORTS == []

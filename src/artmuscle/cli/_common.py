@@ -126,15 +126,20 @@ def command_key(argv: list[str]) -> str:
     return " ".join(kept)
 
 
-def import_in_background(module: str) -> threading.Thread:
-    """Start importing ``module`` on a daemon thread and return it. For a module the command
-    needs only at its end (matplotlib for the plots, 0.6-1.0 s): the import then runs while
-    the main thread waits on XLA (loading or running a compiled program releases the GIL),
-    and the command's own ``import`` later finds it done (or waits on the import lock)."""
+#: Imports started by :func:`import_in_background`, joined when the command ends.
+_BACKGROUND_IMPORTS: list[threading.Thread] = []
+
+
+def import_in_background(module: str) -> None:
+    """Start importing ``module`` on a thread. For a module the command needs only at its
+    end (matplotlib for the plots, 0.6-1.0 s): the import then runs while the main thread
+    waits on XLA (loading or running a compiled program releases the GIL), and the command's
+    own ``import`` later finds it done (or waits on the import lock). :func:`run_command`
+    waits for it before it returns, so that no import is cut off by the interpreter's exit."""
     thread = threading.Thread(target=importlib.import_module, args=(module,),
                               name=f"import-{module}", daemon=True)
+    _BACKGROUND_IMPORTS.append(thread)
     thread.start()
-    return thread
 
 
 def run_command(fn: Callable[[], None]) -> None:
@@ -154,4 +159,6 @@ def run_command(fn: Callable[[], None]) -> None:
             fn()
         finally:
             program_store.stop_prefetch()
+            while _BACKGROUND_IMPORTS:
+                _BACKGROUND_IMPORTS.pop().join()
         program_store.remember_programs(key)
