@@ -154,8 +154,9 @@ _SECOND_PROCESS = textwrap.dedent("""
 def test_a_second_process_loads_the_solver_and_traces_almost_nothing(tmp_path):
     """Issue 17, "warm means warm": in the second process solving the same task, ``solve``
     traces only the three small wrappers of the stored solver programs (start, chunk,
-    finish) and one array of its settings, where the first traces the iteration itself;
-    both give the same optimum."""
+    finish), where the first traces the iteration itself (the settings' arrays go to the
+    device with no program, :func:`artmuscle.arrays.float_array`); both give the same
+    optimum."""
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path), "ARTMUSCLE_COMPILE_CACHE": "1",
            "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
     runs = []
@@ -166,7 +167,7 @@ def test_a_second_process_loads_the_solver_and_traces_almost_nothing(tmp_path):
         runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
     cold, warm = runs
     assert cold["stores"] == 1 and warm["loads"] == 1 and warm["stores"] == 0
-    assert warm["traces"] <= 4 < cold["traces"], runs
+    assert warm["traces"] <= 3 < cold["traces"], runs
     assert warm["cost"] == cold["cost"]
     assert len(list((tmp_path / "artmuscle" / "programs").glob("ilqr-*.jaxexport"))) == 3
 

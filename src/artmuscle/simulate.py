@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.controller import Controller, CState
 from artmuscle.errors import SolverError
 from artmuscle.model.arm import Arm
@@ -253,11 +254,11 @@ def step_commands(pressures_bar: ArrayLike, n_steps: int, dt_s: float,
                   step_to_bar: ArrayLike | None = None) -> Array:
     """A held command sequence ``(n_steps, 2n)`` in Pa: ``pressures_bar`` then, from
     ``step_at_s`` on, ``step_to_bar`` (the open-loop step of thesis Figs 5.2-5.3)."""
-    p0 = jnp.asarray(pressures_bar, dtype=float) * 1e5
+    p0 = float_array(pressures_bar) * 1e5
     us = jnp.tile(p0, (n_steps, 1))
     if step_at_s is not None and step_to_bar is not None:
         t = dt_s * jnp.arange(n_steps)
-        p1 = jnp.asarray(step_to_bar, dtype=float) * 1e5
+        p1 = float_array(step_to_bar) * 1e5
         us = jnp.where((t >= step_at_s - 1e-12)[:, None], p1, us)
     return us
 
@@ -310,7 +311,7 @@ def step_response(arm: Arm, pressures_pa: ArrayLike, duration_s: float, dt_s: fl
     """
     from artmuscle.model.arm import static_equilibrium
 
-    p0 = jnp.asarray(pressures_pa, dtype=float)
+    p0 = float_array(pressures_pa)
     n_steps = max(round(duration_s / dt_s), 1)
     us = jnp.tile(p0, (n_steps, 1))
     if step_at_s is not None and step_to_pa is not None:

@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal, get_args
 
-import jax.numpy as jnp
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from artmuscle.arrays import float_array
 from artmuscle.errors import ConfigError
 from artmuscle.model.arm import Arm
 from artmuscle.model.chain import Chain
@@ -433,10 +433,9 @@ def to_arm(cfg: RobotConfig) -> Arm:
     def muscles(which: str) -> MuscleParams:
         ms = [getattr(j, f"{which}_muscle") for j in cfg.joints]
         return MuscleParams(
-            rest_length_m=jnp.array([m.rest_length_m for m in ms]),
-            braid_angle_rad=jnp.deg2rad(jnp.array([m.braid_angle_deg for m in ms])),
-            k=jnp.array([m.k for m in ms]),
-            rest_radius_m=jnp.array([m.rest_radius_m for m in ms]))
+            rest_length_m=[m.rest_length_m for m in ms],
+            braid_angle_rad=np.deg2rad([m.braid_angle_deg for m in ms]),
+            k=[m.k for m in ms], rest_radius_m=[m.rest_radius_m for m in ms])
 
     js = cfg.joints
     chain = Chain(
@@ -447,13 +446,13 @@ def to_arm(cfg: RobotConfig) -> Arm:
         gravity_m_s2=(0.0, 0.0, -cfg.gravity_m_s2))
     joints = JointParams(
         agonist=muscles("agonist"), antagonist=muscles("antagonist"),
-        pulley_radius_m=jnp.array([j.pulley_radius_m for j in js]),
-        pulley_radius_slope_m_rad=jnp.array([j.pulley_radius_slope_m_rad for j in js]),
-        eps0_agonist=jnp.array([j.eps0("agonist") for j in js]),
-        eps0_antagonist=jnp.array([j.eps0("antagonist") for j in js]),
-        damping_nms_rad=jnp.array([j.damping_nms_rad for j in js]),
-        coulomb_friction_nm=jnp.array([j.coulomb_friction_nm for j in js]),
-        coulomb_velocity_rad_s=jnp.array([j.coulomb_velocity_rad_s for j in js]),
+        pulley_radius_m=[j.pulley_radius_m for j in js],
+        pulley_radius_slope_m_rad=[j.pulley_radius_slope_m_rad for j in js],
+        eps0_agonist=[j.eps0("agonist") for j in js],
+        eps0_antagonist=[j.eps0("antagonist") for j in js],
+        damping_nms_rad=[j.damping_nms_rad for j in js],
+        coulomb_friction_nm=[j.coulomb_friction_nm for j in js],
+        coulomb_velocity_rad_s=[j.coulomb_velocity_rad_s for j in js],
         volume_law=cfg.volume_laws())
     lo_bar, hi_bar = cfg.muscle_pressure_bounds_bar()
     per_muscle = len(set(lo_bar)) > 1 or len(set(hi_bar)) > 1
@@ -464,7 +463,7 @@ def to_arm(cfg: RobotConfig) -> Arm:
                           max_wn_rad_s=cfg.valve.max_wn_rad_s,
                           vent_scale=cfg.valve.vent_scale,
                           flow_scale=_valve_flow_scale(cfg)),
-        joint_limits_rad=jnp.deg2rad(jnp.array([j.limits_deg for j in js])),
+        joint_limits_rad=float_array(np.deg2rad([j.limits_deg for j in js])),
         pressure_min_pa=min(lo_bar) * PA_PER_BAR,
         pressure_max_pa=max(hi_bar) * PA_PER_BAR,
         # the same bounds for every muscle stay two numbers (the arm is then unchanged)
@@ -486,7 +485,7 @@ def _valve_constant_wn(cfg: RobotConfig) -> Any:
             math.isfinite(v) and 0.0 < v <= 1.0e4 for v in values):
         raise ConfigError(f"valve.constant_wn_rad_s: give one value or {m} (one per muscle, "
                           f"agonist first per joint), each in (0, 10000] rad/s; got {wn}")
-    return jnp.asarray(wn, dtype=float)
+    return float_array(wn)
 
 
 def _valve_flow_scale(cfg: RobotConfig) -> Any:
@@ -499,20 +498,23 @@ def _valve_flow_scale(cfg: RobotConfig) -> Any:
     if len(fs) != m or not all(math.isfinite(v) and 0.0 < v <= 100.0 for v in fs):
         raise ConfigError(f"valve.flow_scale: give {m} factors in (0, 100], one per muscle "
                           f"(agonist first per joint), got {fs}")
-    return jnp.asarray(fs, dtype=float)
+    return float_array(fs)
 
 
 def braid_friction(h: HysteresisConfig, n_muscles: int) -> BraidFriction:
     """The Bouc-Wen element of a ``[hysteresis]`` section, the same on each of ``n_muscles``
     (SI: ``force_per_bar_n`` becomes N/Pa)."""
-    return BraidFriction(dry_force_n=jnp.full(n_muscles, h.dry_force_n),
-                         force_per_pa=jnp.full(n_muscles, h.force_per_bar_n / PA_PER_BAR),
-                         yield_contraction=jnp.full(n_muscles, h.yield_contraction),
+
+    def each(value: float | None) -> Any:
+        return None if value is None else float_array(np.full(n_muscles, value))
+
+    return BraidFriction(dry_force_n=each(h.dry_force_n),
+                         force_per_pa=each(h.force_per_bar_n / PA_PER_BAR),
+                         yield_contraction=each(h.yield_contraction),
                          beta=float(h.beta), exponent=float(h.exponent),
-                         stribeck_ratio=None if h.stribeck_ratio is None
-                         else jnp.full(n_muscles, h.stribeck_ratio),
+                         stribeck_ratio=each(h.stribeck_ratio),
                          stribeck_rate_1_s=None if h.stribeck_ratio is None
-                         else jnp.full(n_muscles, h.stribeck_rate_1_s))
+                         else each(h.stribeck_rate_1_s))
 
 
 def _with_experiment_maps(arm: Arm, cfg: RobotConfig) -> Arm:
@@ -524,5 +526,5 @@ def _with_experiment_maps(arm: Arm, cfg: RobotConfig) -> Arm:
     braid = braid_friction(h, arm.n_muscles) if h is not None and h.enabled else None
     if cfg.valve.delay_s == 0.0 and not any(offsets) and braid is None:
         return arm
-    return arm.with_imperfections(command_delay_s=jnp.asarray(cfg.valve.delay_s),
-                                  angle_offset_rad=jnp.asarray(offsets), braid=braid)
+    return arm.with_imperfections(command_delay_s=float_array(cfg.valve.delay_s),
+                                  angle_offset_rad=float_array(offsets), braid=braid)

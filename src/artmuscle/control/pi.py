@@ -19,6 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.control.reference import Reference
 from artmuscle.controller import Controller
 from artmuscle.model.arm import Arm, inverse_statics
@@ -75,7 +76,7 @@ class FeedForwardPI(Controller):
 
     def __call__(self, t: ArrayLike, x: Array, cstate: PIState) -> tuple[Array, PIState]:
         n = self.arm.n_joints
-        t = jnp.asarray(t, dtype=float)
+        t = float_array(t)
         dt = jnp.maximum(t - cstate.t_prev_s, 0.0)
         e = self.reference(t) - x[:n]
         p_ff = self.feedforward(t)
@@ -104,7 +105,7 @@ def valve_bandwidth_hz(arm: Arm, q: ArrayLike) -> Array:
     A critically damped second-order system ``wn^2 / (s + wn)^2`` has its -3 dB point at
     ``wn sqrt(sqrt(2) - 1) ~ 0.644 wn``.
     """
-    wn = arm.natural_frequencies(jnp.asarray(q, dtype=float))
+    wn = arm.natural_frequencies(float_array(q))
     return 0.6436 * wn / (2 * jnp.pi)
 
 
@@ -112,5 +113,5 @@ def default_gains(arm: Arm, kp_bar_rad: ArrayLike = 1.0,
                   ki_bar_rad_s: ArrayLike = 2.0) -> tuple[Array, Array]:
     """Gains ``(kp, ki)`` in SI from bar-based values (defaults 1 bar/rad, 2 bar/(rad s))."""
     n = arm.n_joints
-    return (jnp.broadcast_to(jnp.asarray(kp_bar_rad, dtype=float) * 1e5, (n,)),
-            jnp.broadcast_to(jnp.asarray(ki_bar_rad_s, dtype=float) * 1e5, (n,)))
+    return (jnp.broadcast_to(float_array(kp_bar_rad) * 1e5, (n,)),
+            jnp.broadcast_to(float_array(ki_bar_rad_s) * 1e5, (n,)))

@@ -31,6 +31,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.config.schema import RobotConfig, parse_robot
 from artmuscle.errors import InputError
 from artmuscle.model.arm import Arm
@@ -201,7 +202,7 @@ def set_arm_leaves(arm: Arm, params: Sequence[DesignParameter], values: ArrayLik
     Raises:
         InputError: a parameter without an arm leaf (pressure bounds, valve constants).
     """
-    values = jnp.asarray(values, dtype=float)
+    values = float_array(values)
     for k, p in enumerate(params):
         arm = _set_one(arm, p, values[k])
     return arm

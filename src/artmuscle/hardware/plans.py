@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.control.mpc import OpenLoopReplay, make_controller
 from artmuscle.controller import Controller
 from artmuscle.errors import InputError, check_range
@@ -81,7 +82,7 @@ class OnTheArm(Controller):
     def init(self, x0: Array) -> OnTheArmState:
         n = self.arm.n_joints
         x_start = jnp.concatenate([x0[:2 * n], self.p_start_pa, jnp.zeros(2 * n)])
-        return OnTheArmState(self.inner.init(x_start), jnp.asarray(x0, dtype=float))
+        return OnTheArmState(self.inner.init(x_start), float_array(x0))
 
     def estimate(self, x: Array, x_hat: Array) -> Array:
         """``[q, dq]`` of ``x`` with ``[P, dP]`` of the nominal arm stepped from ``x_hat`` over

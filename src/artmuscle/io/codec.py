@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.units import PA_PER_BAR
 
 #: Command word per bar of the lab's host code: ``word = 13107 * P_bar`` (65535 = 5 bar).
@@ -58,7 +59,7 @@ def current_ma_from_word(word: ArrayLike) -> Array:
     the DAC puts out 20.6 mA for it, and the converter reaches 5 bar at 20 mA [choice], so the
     top 0.6 mA saturate the converter.
     """
-    frac = jnp.asarray(word, dtype=float) / WORD_MAX
+    frac = float_array(word) / WORD_MAX
     return CURRENT_MIN_MA + (DAC_CURRENT_AT_MAX_WORD_MA - CURRENT_MIN_MA) * frac
 
 

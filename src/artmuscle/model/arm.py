@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.model import chain as chain_mod
 from artmuscle.model import joint as joint_mod
 from artmuscle.model.chain import Chain
@@ -108,10 +109,10 @@ class Arm(eqx.Module):
         where :attr:`muscle_pressure_min_pa` / :attr:`muscle_pressure_max_pa` are given)."""
         lo = (jnp.full(self.n_muscles, self.pressure_min_pa)
               if self.muscle_pressure_min_pa is None
-              else jnp.asarray(self.muscle_pressure_min_pa, dtype=float))
+              else float_array(self.muscle_pressure_min_pa))
         hi = (jnp.full(self.n_muscles, self.pressure_max_pa)
               if self.muscle_pressure_max_pa is None
-              else jnp.asarray(self.muscle_pressure_max_pa, dtype=float))
+              else float_array(self.muscle_pressure_max_pa))
         return lo, hi
 
     def split_state(self, x: Array) -> tuple[Array, Array, Array, Array]:
@@ -129,11 +130,11 @@ class Arm(eqx.Module):
         """Assemble a state vector ``(nx,)``; missing parts are zero (with braid hysteresis
         the ``2n`` states ``z`` too: the virgin braid)."""
         n = self.n_joints
-        q = jnp.asarray(q, dtype=float).reshape(n)
+        q = float_array(q).reshape(n)
         z1 = jnp.zeros(n)
         z2 = jnp.zeros(2 * n)
-        parts = [q, z1 if dq is None else jnp.asarray(dq, dtype=float).reshape(n),
-                 z2 if pressures_pa is None else jnp.asarray(pressures_pa, dtype=float)
+        parts = [q, z1 if dq is None else float_array(dq).reshape(n),
+                 z2 if pressures_pa is None else float_array(pressures_pa)
                  .reshape(2 * n),
                  z2 if pressure_rates_pa_s is None else jnp.asarray(pressure_rates_pa_s,
                                                                     dtype=float).reshape(2 * n)]
@@ -151,7 +152,7 @@ class Arm(eqx.Module):
     def with_load(self, load_kg: ArrayLike) -> Arm:
         """A copy with an end-effector point load of ``load_kg``."""
         return eqx.tree_at(lambda a: a.chain.load_mass_kg, self,
-                           jnp.asarray(load_kg, dtype=float))
+                           float_array(load_kg))
 
     # ------------------------------------------------------------------ muscle side
     def muscle_volumes(self, q: Array) -> Array:
@@ -437,7 +438,7 @@ def static_equilibrium(arm: Arm, pressures_pa: Array, q_guess: Array | None = No
     ``q_guess`` (default: zero). Stable equilibria of an antagonistic arm are unique in the
     working range, so Newton from the hanging pose finds the one a step response settles at.
     """
-    q0 = jnp.zeros(arm.n_joints) if q_guess is None else jnp.asarray(q_guess, dtype=float)
+    q0 = jnp.zeros(arm.n_joints) if q_guess is None else float_array(q_guess)
 
     def residual(q: Array) -> Array:
         return arm.muscle_torques(q, pressures_pa) - arm.gravity_torque(q)
@@ -460,7 +461,7 @@ def inverse_statics(arm: Arm, q: ArrayLike, *, pressure_sum_pa: ArrayLike | None
     joint, ``-dT/dq``) fixes the co-contraction. The result is not clipped: compare it with
     :attr:`Arm.pressure_bounds_pa` to know whether the pose is holdable.
     """
-    q = jnp.asarray(q, dtype=float)
+    q = float_array(q)
     p1, p2 = joint_mod.inverse_statics(q, arm.gravity_torque(q), arm.joints,
                                        pressure_sum_pa=pressure_sum_pa,
                                        stiffness_nm_rad=stiffness_nm_rad)

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.model import chain_planar
 
 
@@ -84,15 +85,15 @@ class Chain(eqx.Module):
                  link_mass_kg: ArrayLike, link_com_m: ArrayLike, link_inertia_kg_m2: ArrayLike,
                  ee_offset_m: ArrayLike, load_mass_kg: ArrayLike = 0.0,
                  gravity_m_s2: ArrayLike = (0.0, 0.0, -9.81), planar: bool = True):
-        axes = jnp.asarray(joint_axes, dtype=float)
-        self.joint_offsets_m = jnp.asarray(joint_offsets_m, dtype=float)
-        self.joint_axes = axes / jnp.linalg.norm(axes, axis=-1, keepdims=True)
-        self.link_mass_kg = jnp.asarray(link_mass_kg, dtype=float)
-        self.link_com_m = jnp.asarray(link_com_m, dtype=float)
-        self.link_inertia_kg_m2 = jnp.asarray(link_inertia_kg_m2, dtype=float)
-        self.ee_offset_m = jnp.asarray(ee_offset_m, dtype=float)
-        self.load_mass_kg = jnp.asarray(load_mass_kg, dtype=float)
-        self.gravity_m_s2 = jnp.asarray(gravity_m_s2, dtype=float)
+        axes = np.asarray(joint_axes, dtype=float)  # a description's axes: host values
+        self.joint_offsets_m = float_array(joint_offsets_m)
+        self.joint_axes = float_array(axes / np.linalg.norm(axes, axis=-1, keepdims=True))
+        self.link_mass_kg = float_array(link_mass_kg)
+        self.link_com_m = float_array(link_com_m)
+        self.link_inertia_kg_m2 = float_array(link_inertia_kg_m2)
+        self.ee_offset_m = float_array(ee_offset_m)
+        self.load_mass_kg = float_array(load_mass_kg)
+        self.gravity_m_s2 = float_array(gravity_m_s2)
         self.plane = None
         if planar:
             # built inside a trace (axes not concrete): stay 3D

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.model.muscle import (
     VOLUME_LAWS,
     MuscleParams,
@@ -79,13 +80,13 @@ class JointParams(eqx.Module):
         self.volume_law = laws[0] if len(set(laws)) == 1 else laws
         self.agonist = agonist
         self.antagonist = antagonist
-        self.pulley_radius_m = jnp.asarray(pulley_radius_m, dtype=float)
-        self.pulley_radius_slope_m_rad = jnp.asarray(pulley_radius_slope_m_rad, dtype=float)
-        self.eps0_agonist = jnp.asarray(eps0_agonist, dtype=float)
-        self.eps0_antagonist = jnp.asarray(eps0_antagonist, dtype=float)
-        self.damping_nms_rad = jnp.asarray(damping_nms_rad, dtype=float)
-        self.coulomb_friction_nm = jnp.asarray(coulomb_friction_nm, dtype=float)
-        self.coulomb_velocity_rad_s = jnp.asarray(coulomb_velocity_rad_s, dtype=float)
+        self.pulley_radius_m = float_array(pulley_radius_m)
+        self.pulley_radius_slope_m_rad = float_array(pulley_radius_slope_m_rad)
+        self.eps0_agonist = float_array(eps0_agonist)
+        self.eps0_antagonist = float_array(eps0_antagonist)
+        self.damping_nms_rad = float_array(damping_nms_rad)
+        self.coulomb_friction_nm = float_array(coulomb_friction_nm)
+        self.coulomb_velocity_rad_s = float_array(coulomb_velocity_rad_s)
 
 
 # ----------------------------------------------------------------------------- generic case
@@ -162,7 +163,7 @@ def muscle_torque(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike,
 
 def stiffness(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike, jp: JointParams) -> Array:
     """Joint stiffness ``-dT/dq`` of the full law (3.19), N m/rad, elementwise over joints."""
-    q = jnp.asarray(q_rad, dtype=float)
+    q = float_array(q_rad)
     _, dtorque = jax.jvp(lambda qq: muscle_torque(qq, p1_pa, p2_pa, jp), (q,),
                          (jnp.ones_like(q),))
     return -dtorque
@@ -197,7 +198,7 @@ def inverse_statics(q_rad: ArrayLike, torque_nm: ArrayLike, jp: JointParams, *,
     """
     if (pressure_sum_pa is None) == (stiffness_nm_rad is None):
         raise TypeError("inverse_statics: give exactly one of pressure_sum_pa, stiffness_nm_rad")
-    q = jnp.asarray(q_rad, dtype=float)
+    q = float_array(q_rad)
     c1, c2 = torque_per_pa(q, jp)
     tau = jnp.asarray(torque_nm)
     if pressure_sum_pa is not None:
@@ -254,8 +255,8 @@ def linear_coefficients(jp: JointParams, p10_pa: ArrayLike = 0.0,
     area1 = jnp.pi * ag.rest_radius_m**2
     area2 = jnp.pi * an.rest_radius_m**2
     e10, e20 = jp.eps0_agonist, jp.eps0_antagonist
-    p10 = jnp.asarray(p10_pa, dtype=float)
-    p20 = jnp.asarray(p20_pa, dtype=float)
+    p10 = float_array(p10_pa)
+    p20 = float_array(p20_pa)
     k1 = area1 * r * (a1 * (1 - 2 * ag.k * e10) - b1)
     k2 = area2 * r * (a2 * (1 - 2 * an.k * e20) - b2)
     k3 = 0.5 * (2 * area1 * r**2 * ag.k * a1 / ag.rest_length_m
@@ -404,8 +405,8 @@ class Independent(InputMap):
     def bounds(self, p_min_pa: ArrayLike, p_max_pa: ArrayLike, n_joints: int
                ) -> tuple[Array, Array]:
         shape = (2 * n_joints,)
-        return (jnp.broadcast_to(jnp.asarray(p_min_pa, dtype=float), shape),
-                jnp.broadcast_to(jnp.asarray(p_max_pa, dtype=float), shape))
+        return (jnp.broadcast_to(float_array(p_min_pa), shape),
+                jnp.broadcast_to(float_array(p_max_pa), shape))
 
 
 class CoContraction(InputMap):
@@ -418,7 +419,7 @@ class CoContraction(InputMap):
     pressure_sum_pa: Array
 
     def __init__(self, pressure_sum_pa: ArrayLike):
-        self.pressure_sum_pa = jnp.asarray(pressure_sum_pa, dtype=float)
+        self.pressure_sum_pa = float_array(pressure_sum_pa)
 
     def to_pressures(self, u: Array) -> Array:
         half = 0.5 * self.pressure_sum_pa
@@ -432,9 +433,9 @@ class CoContraction(InputMap):
                ) -> tuple[Array, Array]:
         half = 0.5 * self.pressure_sum_pa * jnp.ones(n_joints)
         shape = (n_joints, 2)
-        p_lo = jnp.broadcast_to(jnp.asarray(p_min_pa, dtype=float).reshape(-1), 2 * n_joints
+        p_lo = jnp.broadcast_to(float_array(p_min_pa).reshape(-1), 2 * n_joints
                                 ).reshape(shape)
-        p_hi = jnp.broadcast_to(jnp.asarray(p_max_pa, dtype=float).reshape(-1), 2 * n_joints
+        p_hi = jnp.broadcast_to(float_array(p_max_pa).reshape(-1), 2 * n_joints
                                 ).reshape(shape)
         # P1 = S/2 + u in [lo1, hi1], P2 = S/2 - u in [lo2, hi2]
         lo = jnp.maximum(p_lo[:, 0] - half, half - p_hi[:, 1])

@@ -13,6 +13,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
+
 
 class MuscleParams(eqx.Module):
     """Geometry of one McKibben muscle (or a stack of them: every field may be an array).
@@ -31,10 +33,10 @@ class MuscleParams(eqx.Module):
 
     def __init__(self, rest_length_m: ArrayLike, braid_angle_rad: ArrayLike, k: ArrayLike,
                  rest_radius_m: ArrayLike):
-        self.rest_length_m = jnp.asarray(rest_length_m, dtype=float)
-        self.braid_angle_rad = jnp.asarray(braid_angle_rad, dtype=float)
-        self.k = jnp.asarray(k, dtype=float)
-        self.rest_radius_m = jnp.asarray(rest_radius_m, dtype=float)
+        self.rest_length_m = float_array(rest_length_m)
+        self.braid_angle_rad = float_array(braid_angle_rad)
+        self.k = float_array(k)
+        self.rest_radius_m = float_array(rest_radius_m)
 
 
 def tondu_coefficients(m: MuscleParams) -> tuple[Array, Array]:

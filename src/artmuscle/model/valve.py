@@ -13,9 +13,11 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
+
 
 def _optional_array(value: ArrayLike | None) -> Array | None:
-    return None if value is None else jnp.asarray(value, dtype=float)
+    return None if value is None else float_array(value)
 
 
 class ValveParams(eqx.Module):

@@ -24,8 +24,10 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from artmuscle.arrays import float_array
 from artmuscle.errors import ConfigError
 
 __all__ = [
@@ -39,7 +41,7 @@ __all__ = [
 
 
 def _as_float_array(name: str, value: ArrayLike, ndim: tuple[int, ...]) -> Array:
-    arr = jnp.asarray(value, dtype=float)
+    arr = float_array(value)
     if arr.ndim not in ndim:
         raise ConfigError(f"{name} must have ndim in {ndim}; got shape {arr.shape}")
     return arr
@@ -179,8 +181,8 @@ class ExponentialStateBarrier(CostTerm):
             raise ConfigError(f"ExponentialStateBarrier.index must list {m} states; "
                               f"got {len(self.index)}")
         try:
-            bad_order = bool(jnp.any(self.lower >= self.upper))
-            bad_lam = bool(jnp.any(self.lam <= 0))
+            bad_order = bool(np.any(np.asarray(self.lower) >= np.asarray(self.upper)))
+            bad_lam = bool(np.any(np.asarray(self.lam) <= 0))
         except Exception:  # traced values: checked by the caller
             bad_order = bad_lam = False
         if bad_order:
@@ -234,8 +236,8 @@ class FunctionCost(CostTerm):
             if u is None:
                 raise ConfigError("FunctionCost(uses_control=True) was called without a "
                                   "control (as a terminal cost)")
-            return jnp.asarray(self.fn(x, u), dtype=float).reshape(())
-        return jnp.asarray(self.fn(x), dtype=float).reshape(())
+            return float_array(self.fn(x, u)).reshape(())
+        return float_array(self.fn(x)).reshape(())
 
 
 class WeightedSum(eqx.Module):
@@ -270,7 +272,7 @@ class WeightedSum(eqx.Module):
             weights.append(w)
             mods.append(term)
         self.names = tuple(names)
-        self.weights = jnp.asarray(weights, dtype=float).reshape(len(names))
+        self.weights = float_array(weights).reshape(len(names))
         self.terms = tuple(mods)
         self.terminal = bool(terminal)
 

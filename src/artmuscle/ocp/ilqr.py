@@ -58,6 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
+from artmuscle.arrays import float_array
 from artmuscle.errors import ConfigError, InputError, SolverError, check_range
 from artmuscle.ocp.problem import OptimalControlProblem
 from artmuscle.ocp.solution import RESULTS, Solution
@@ -133,24 +134,21 @@ class ILQRSettings(eqx.Module):
         # step sizes tried together, in one vmapped forward pass, per line-search round
         self.line_search_batch = int(check_range("line_search_batch", line_search_batch, 1,
                                                  None))
-        self.tol = jnp.asarray(check_range("tol", tol, 0.0, None), dtype=float)
-        self.atol = jnp.asarray(check_range("atol", atol, 0.0, None), dtype=float)
-        self.mu0 = jnp.asarray(check_range("mu0", mu0, 0.0, None), dtype=float)
-        self.mu_min = jnp.asarray(check_range("mu_min", mu_min, 0.0, None, low_open=True),
-                                  dtype=float)
-        self.mu_max = jnp.asarray(check_range("mu_max", mu_max, mu_min, None), dtype=float)
-        self.mu_factor = jnp.asarray(check_range("mu_factor", mu_factor, 1.0, None,
-                                                 low_open=True), dtype=float)
-        self.mu_converged = jnp.asarray(check_range("mu_converged", mu_converged, 0.0, None),
-                                        dtype=float)
-        self.z_min = jnp.asarray(check_range("z_min", z_min, 0.0, 1.0, high_open=True),
-                                 dtype=float)
+        self.tol = float_array(check_range("tol", tol, 0.0, None))
+        self.atol = float_array(check_range("atol", atol, 0.0, None))
+        self.mu0 = float_array(check_range("mu0", mu0, 0.0, None))
+        self.mu_min = float_array(check_range("mu_min", mu_min, 0.0, None, low_open=True))
+        self.mu_max = float_array(check_range("mu_max", mu_max, mu_min, None))
+        self.mu_factor = float_array(check_range("mu_factor", mu_factor, 1.0, None,
+                                                 low_open=True))
+        self.mu_converged = float_array(check_range("mu_converged", mu_converged, 0.0, None))
+        self.z_min = float_array(check_range("z_min", z_min, 0.0, 1.0, high_open=True))
         if alphas is None:
             alphas = 10.0 ** np.linspace(0.0, -3.0, 11)
         a = np.asarray(alphas, dtype=float).reshape(-1)
         if a.size == 0 or np.any(~np.isfinite(a)) or np.any(a <= 0) or np.any(a > 1):
             raise InputError(f"alphas must be a non-empty list of steps in (0, 1]; got {a}")
-        self.alphas = jnp.asarray(-np.sort(-a))  # largest first
+        self.alphas = float_array(-np.sort(-a))  # largest first
 
 
 # --------------------------------------------------------------------------------------

@@ -19,8 +19,10 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from artmuscle.arrays import float_array
 from artmuscle.errors import ConfigError, check_range
 from artmuscle.model.arm import rk4, rk4_tableau
 from artmuscle.ocp.costs import WeightedSum
@@ -82,7 +84,7 @@ class RK4Discretisation(DiscreteDynamics):
         if _is_concrete(dt_s):
             check_range("dt_s", float(dt_s), 0.0, None, low_open=True, unit="s")
         self.continuous = continuous
-        self.dt_s = jnp.asarray(dt_s, dtype=float)
+        self.dt_s = float_array(dt_s)
         self.substeps = int(check_range("substeps", substeps, 1, None))
 
     def _rate(self, t: Array, x: Array, u: Array) -> Array:
@@ -238,17 +240,17 @@ class OptimalControlProblem(eqx.Module):
         self.N = int(check_range("N", N, 1, None))
         if _is_concrete(dt_s):
             check_range("dt_s", float(dt_s), 0.0, None, low_open=True, unit="s")
-        self.dt_s = jnp.asarray(dt_s, dtype=float)
-        self.x0 = jnp.asarray(x0, dtype=float)
-        self.u_lower = jnp.asarray(u_lower, dtype=float)
-        self.u_upper = jnp.asarray(u_upper, dtype=float)
+        self.dt_s = float_array(dt_s)
+        self.x0 = float_array(x0)
+        self.u_lower = float_array(u_lower)
+        self.u_upper = float_array(u_upper)
         if self.x0.ndim != 1:
             raise ConfigError(f"x0 must have shape (nx,); got {self.x0.shape}")
         if self.u_lower.ndim != 1 or self.u_lower.shape != self.u_upper.shape:
             raise ConfigError("u_lower and u_upper must both have shape (nu,); got "
                               f"{self.u_lower.shape} and {self.u_upper.shape}")
         if _is_concrete(self.u_lower, self.u_upper, dt_s):
-            if bool(jnp.any(self.u_lower > self.u_upper)):
+            if bool(np.any(np.asarray(self.u_lower) > np.asarray(self.u_upper))):
                 raise ConfigError(f"u_lower must be <= u_upper; got u_lower={self.u_lower}, "
                                   f"u_upper={self.u_upper}")
             if (isinstance(dynamics, RK4Discretisation) and _is_concrete(dynamics.dt_s)
@@ -256,7 +258,8 @@ class OptimalControlProblem(eqx.Module):
                 raise ConfigError(f"dt_s={float(dt_s)} s disagrees with the "
                                   f"discretisation's dt_s={float(dynamics.dt_s)} s")
         try:
-            out = jax.eval_shape(self.dynamics, self.x0, jnp.zeros(self.nu))
+            out = jax.eval_shape(self.dynamics, self.x0,
+                                 jax.ShapeDtypeStruct((self.nu,), self.x0.dtype))
         except (TypeError, ValueError, IndexError) as exc:
             raise ConfigError(f"dynamics(x, u) fails for x0 of shape {self.x0.shape} and u of "
                               f"shape ({self.nu},): {exc}") from exc

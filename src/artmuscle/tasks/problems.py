@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array, on_host
 from artmuscle.errors import ConfigError, InputError, check_range
 from artmuscle.model.arm import Arm, inverse_statics, static_equilibrium
 from artmuscle.model.joint import CoContraction, Independent, InputMap
@@ -165,7 +166,7 @@ def _rest_state_impl(arm: Arm, imap: InputMap, q: ArrayLike) -> tuple[Array, Arr
     share it.
     """
     n = arm.n_joints
-    q = jnp.asarray(q, dtype=float)
+    q = float_array(q)
     if isinstance(imap, CoContraction):
         s = imap.pressure_sum_pa
     else:
@@ -234,20 +235,23 @@ def _swing_guess(arm: Arm, imap: InputMap, u_rest: Array, n_steps: int, seed: Ar
 def _seed(seed: int | Array) -> Array:
     """A seed as an array: a traced argument of the compiled guesses, not a static one (a
     seed already traced, as in a design gradient's program, passes through)."""
-    return jnp.asarray(seed, dtype=jnp.int32)
+    if isinstance(seed, jax.Array):
+        return jnp.asarray(seed, dtype=jnp.int32)
+    return jax.device_put(np.int32(seed))
 
 
 def _effort(nu: int, weight_per_bar2: float, u_ref: Array | None = None) -> QuadraticControl:
-    return QuadraticControl(jnp.full(nu, weight_per_bar2), reference=u_ref)
+    return QuadraticControl(np.full(nu, weight_per_bar2), reference=u_ref)
 
 
 def _limits_barrier(arm: Arm, limits_rad: tuple[float, float] | None,
                     lam: float) -> ExponentialStateBarrier:
     n = arm.n_joints
     if limits_rad is None:
-        lo, hi = arm.joint_limits_rad[:, 0], arm.joint_limits_rad[:, 1]
+        limits = on_host(arm.joint_limits_rad)
+        lo, hi = limits[:, 0], limits[:, 1]
     else:
-        lo, hi = jnp.full(n, limits_rad[0]), jnp.full(n, limits_rad[1])
+        lo, hi = np.full(n, limits_rad[0]), np.full(n, limits_rad[1])
     return ExponentialStateBarrier(lo, hi, lam=lam, index=tuple(range(n)))
 
 
@@ -259,7 +263,7 @@ def _setup(arm: Arm, case: Case, pressure_sum_bar: ArrayLike | None, load_kg: fl
     arm = arm.with_load(load_kg)
     imap = make_input_map(arm, case, _sums_for(arm, pressure_sum_bar))
     n_steps = _n_steps(horizon_s, dt_s)
-    x0, u_rest = _rest_state(arm, imap, jnp.zeros(arm.n_joints))
+    x0, u_rest = _rest_state(arm, imap, np.zeros(arm.n_joints))
     return arm, imap, ControlledArm(arm, imap), n_steps, x0, u_rest
 
 
@@ -320,7 +324,7 @@ def reach(arm: Arm, case: Case = "independent", *, pressure_sum_bar: ArrayLike |
     if target_deg is None:
         q_ref = jnp.zeros(n).at[sh].set(math.radians(28.8)).at[el].set(math.radians(57.6))
     else:
-        q_ref = jnp.deg2rad(jnp.asarray(target_deg, dtype=float))
+        q_ref = jnp.deg2rad(float_array(target_deg))
         if q_ref.shape != (n,):
             raise InputError(f"--target-deg needs {n} values; got {q_ref.size}")
     lims = np.asarray(arm.joint_limits_rad)
@@ -481,8 +485,8 @@ def kick(arm: Arm, case: Case = "independent", *,
     arm, imap, plant, n_steps, x0, u_rest = _setup(arm, case, pressure_sum_bar, load_kg,
                                                    horizon_s, dt_s)
     ball = arm.ee_position(x0[:arm.n_joints]) if ball_position_m is None else \
-        jnp.asarray(ball_position_m, dtype=float)
-    d = jnp.asarray(direction, dtype=float)
+        float_array(ball_position_m)
+    d = float_array(direction)
     d = d / jnp.linalg.norm(d)
     terms: dict = {"effort": (effort_weight, _effort(imap_nu(arm, imap), 1.0, u_rest))}
     if state_limits:

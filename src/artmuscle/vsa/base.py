@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from artmuscle.arrays import float_array
 from artmuscle.errors import InputError, check_range
 
 __all__ = [
@@ -82,7 +83,7 @@ def check_order(owner: str, low_name: str, low: ArrayLike, high_name: str, high:
 
 def as_float(x: ArrayLike) -> Array:
     """Field converter: a float array (float64 when x64 is on)."""
-    return jnp.asarray(x, dtype=float)
+    return float_array(x)
 
 
 class CompliantActuator(eqx.Module):
@@ -132,7 +133,7 @@ class CompliantActuator(eqx.Module):
 def torque_at_nm(act: CompliantActuator, deflection_rad: ArrayLike,
                  setting: ArrayLike) -> Array:
     """Torque at a given deflection and setting, N m (jitted entry point)."""
-    return act.torque_nm(jnp.asarray(deflection_rad, dtype=float), jnp.asarray(setting, float))
+    return act.torque_nm(float_array(deflection_rad), jnp.asarray(setting, float))
 
 
 @eqx.filter_jit
