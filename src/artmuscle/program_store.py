@@ -41,7 +41,6 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-import equinox as eqx
 import jax
 
 __all__ = ["StoredProgram", "prefetch_programs", "program_dir", "remember_programs",
@@ -76,7 +75,8 @@ def program_dir() -> Path | None:
 @cache
 def _code_fingerprint() -> str:
     """Hash of the artmuscle source and of the runtime that shapes a lowered program."""
-    import equinox
+    from importlib.metadata import version
+
     import jaxlib
 
     root = Path(__file__).resolve().parent
@@ -84,7 +84,7 @@ def _code_fingerprint() -> str:
     for path in sorted(root.rglob("*.py")):
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
-    h.update(f"{jax.__version__} {jaxlib.__version__} {equinox.__version__}".encode())
+    h.update(f"{jax.__version__} {jaxlib.__version__} {version('equinox')}".encode())
     return h.hexdigest()
 
 
@@ -112,6 +112,8 @@ class StoredProgram:
 
     def __init__(self, fn: Callable[..., Any], name: str,
                  out_template: Callable[[], Any]) -> None:
+        import equinox as eqx  # not at the top: the prefetch needs only jax (0.2 s sooner)
+
         self._fn = fn
         self._jit = eqx.filter_jit(fn)
         self._name = name
@@ -124,6 +126,8 @@ class StoredProgram:
         self.prefetched = 0  # of those, loaded by the prefetch thread
 
     def __call__(self, *args: Any) -> Any:
+        import equinox as eqx  # not at the top: the prefetch needs only jax (0.2 s sooner)
+
         directory = program_dir()
         if directory is None:
             return self._jit(*args)
@@ -178,6 +182,7 @@ class StoredProgram:
 
     def _store(self, path: Path, static: Any, dynamic_def: Any,
                avals: list[jax.ShapeDtypeStruct]) -> Any:
+        import equinox as eqx  # not at the top: the prefetch needs only jax (0.2 s sooner)
         from jax import export
 
         out_def: list[Any] = []
