@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from artmuscle.arrays import float_array
 from artmuscle.errors import InputError
 from artmuscle.identify.params import (
     DEFAULT_YIELD_CONTRACTION,
@@ -423,11 +424,11 @@ def prepare_data(arm: Arm, logs: Sequence[MotionLog], moving: tuple[int, ...],
         path = np.where(np.isin(np.arange(n), moving), path, held)  # held joints: no motion
         rows.append((q0, dq0, p0, held, u_pad, y_pad, mask, log.dt_s, path))
     cols = list(zip(*rows, strict=True))
-    return FitData(q0_rad=jnp.asarray(np.stack(cols[0])), dq0_rad_s=jnp.asarray(np.stack(cols[1])),
-                   p0_pa=jnp.asarray(np.stack(cols[2])), held_q_rad=jnp.asarray(np.stack(cols[3])),
-                   u_pa=jnp.asarray(np.stack(cols[4])), y_rad=jnp.asarray(np.stack(cols[5])),
-                   mask=jnp.asarray(np.stack(cols[6])), dt_s=jnp.asarray(np.array(cols[7])),
-                   approach_q_rad=jnp.asarray(_stack_paths(cols[8])))
+    return FitData(q0_rad=float_array(np.stack(cols[0])), dq0_rad_s=float_array(np.stack(cols[1])),
+                   p0_pa=float_array(np.stack(cols[2])), held_q_rad=float_array(np.stack(cols[3])),
+                   u_pa=float_array(np.stack(cols[4])), y_rad=float_array(np.stack(cols[5])),
+                   mask=float_array(np.stack(cols[6])), dt_s=float_array(np.array(cols[7])),
+                   approach_q_rad=float_array(_stack_paths(cols[8])))
 
 
 def _stack_paths(paths: Sequence[np.ndarray]) -> np.ndarray:

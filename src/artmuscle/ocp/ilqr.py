@@ -740,7 +740,7 @@ def default_guess(ocp: OptimalControlProblem) -> Float[Array, "N nu"]:
     lo, hi = np.asarray(ocp.u_lower), np.asarray(ocp.u_upper)  # numpy: no eager programs
     with np.errstate(invalid="ignore"):
         mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
-    return jnp.asarray(np.broadcast_to(np.clip(mid, lo, hi), (ocp.N, ocp.nu)))
+    return float_array(np.broadcast_to(np.clip(mid, lo, hi), (ocp.N, ocp.nu)))
 
 
 class _CompileClock:
