@@ -122,7 +122,8 @@ def test_gains_reach_over_udp_on_the_served_twin(tmp_path) -> None:
     for key in ("task_metric", "ticks_over_budget", "mean_tick_ms", "p99_tick_ms"):
         assert key in doc
     assert doc["controller"] == "gains:reach" and doc["task"] == "reach"
-    assert doc["ticks"] > 50 and doc["mean_tick_ms"] > 0
+    # ticks made or skipped a whole period late (how many are made depends on the load)
+    assert doc["ticks"] + doc["missed_deadlines"] > 50 and doc["mean_tick_ms"] > 0
     assert 0 <= doc["ticks_over_budget"] <= doc["ticks"]
     assert np.isfinite(doc["task_metric"]) and doc["task_metric"] >= 0
     with log.open() as f:

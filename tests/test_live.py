@@ -65,4 +65,8 @@ def test_run_live_streams_while_it_runs(tmp_path, monkeypatch):
         module.stop()
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
-    assert doc["log"] is None and doc["log_complete"] is None and doc["ticks"] > 30
+    assert doc["log"] is None and doc["log_complete"] is None
+    # the loop ran its whole 0.5 s (50 ticks made or skipped as a whole period late: the
+    # count made depends on the machine's load, a skipped tick is a missed deadline)
+    assert doc["stop_reason"] == "completed" and doc["ok"] and doc["ticks"] > 0
+    assert doc["ticks"] + doc["missed_deadlines"] >= 50
