@@ -342,8 +342,11 @@ class Arm(eqx.Module):
         joints, forward mode over the ``2n`` directions."""
         n = self.n_joints
         q, dq = x[:n], x[n:2 * n]
-        if self.moving_joints is None:  # analytic, from dM/dq
-            m, dm_dq = chain_mod.mass_matrix_derivatives(self.chain, q)
+        if self.moving_joints is None:  # analytic, from dM/dq (n directions, not 2n)
+            eye = jnp.eye(n, dtype=x.dtype)
+            m, dm_dq = jax.vmap(
+                lambda e: jax.jvp(lambda q_: chain_mod.mass_matrix(self.chain, q_), (q,), (e,)),
+                out_axes=(None, 0))(eye)
             dq_new, j_q, j_dq = chain_mod.implicit_damping_flow_linearised(
                 m, dm_dq, self.joints.damping_nms_rad, dq, dt_s)
         else:

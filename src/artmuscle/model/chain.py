@@ -211,20 +211,10 @@ def inverse_dynamics(chain: Chain, q: Array, dq: Array, ddq: Array,
         q, dq, ddq: ``(n,)`` joint angles (rad), rates (rad/s), accelerations (rad/s^2).
         gravity: include ``G(q)`` (a base acceleration of ``-g``).
     """
-    return _newton_euler(chain, _dynamics_frames(chain, q), dq, ddq, gravity)
-
-
-def _dynamics_frames(chain: Chain, q: Array) -> Frames | chain_planar.PlanarFrames:
-    """The frames the dynamics are computed from: planar for a planar chain, else 3D."""
-    return chain_planar.planar_frames(chain, q) if chain.plane is not None else frames(chain, q)
-
-
-def _newton_euler(chain: Chain, f: Frames | chain_planar.PlanarFrames, dq: Array, ddq: Array,
-                  gravity: bool) -> Array:
-    """Newton-Euler torques from :func:`_dynamics_frames` (planar or 3D recursion)."""
     if chain.plane is not None:
-        return chain_planar.inverse_dynamics(chain, f, dq, ddq, gravity)
-    return _inverse_dynamics(chain, f, dq, ddq, gravity)
+        return chain_planar.inverse_dynamics(chain, chain_planar.planar_frames(chain, q), dq,
+                                             ddq, gravity)
+    return _inverse_dynamics(chain, frames(chain, q), dq, ddq, gravity)
 
 
 def _inverse_dynamics(chain: Chain, f: Frames, dq: Array, ddq: Array, gravity: bool) -> Array:
@@ -301,14 +291,13 @@ UNROLLED_SOLVE_MAX_N = 8
 
 def _mass_matrix_and_bias(chain: Chain, q: Array, dq: Array) -> tuple[Array, Array]:
     """``(M(q), C(q, dq) dq + G(q))`` from one forward kinematics (planar or 3D)."""
-    return _mass_matrix_and_bias_of(chain, _dynamics_frames(chain, q), dq)
-
-
-def _mass_matrix_and_bias_of(chain: Chain, f: Frames | chain_planar.PlanarFrames, dq: Array
-                             ) -> tuple[Array, Array]:
-    bias = _newton_euler(chain, f, dq, jnp.zeros_like(dq), gravity=True)
-    m = chain_planar.mass_matrix(chain, f) if chain.plane is not None else _mass_matrix(chain, f)
-    return m, bias
+    if chain.plane is not None:
+        pf = chain_planar.planar_frames(chain, q)
+        bias = chain_planar.inverse_dynamics(chain, pf, dq, jnp.zeros_like(dq), gravity=True)
+        return chain_planar.mass_matrix(chain, pf), bias
+    f = frames(chain, q)
+    bias = _inverse_dynamics(chain, f, dq, jnp.zeros_like(dq), gravity=True)
+    return _mass_matrix(chain, f), bias
 
 
 def _solve_mass(m: Array, b: Array) -> Array:
@@ -354,8 +343,7 @@ def forward_dynamics_linearisation(chain: Chain, q: Array, dq: Array, tau: Array
     """:func:`forward_dynamics` (all joints moving) and the parts of its Jacobian
     (:class:`ForwardDynamicsLinearisation`), ``q, dq, tau`` ``(n,)``."""
     n = chain.n
-    f = _dynamics_frames(chain, q)
-    m, bias = _mass_matrix_and_bias_of(chain, f, dq)
+    m, bias = _mass_matrix_and_bias(chain, q, dq)
     m_inv = _solve_mass(m, jnp.eye(n, dtype=m.dtype))
     m_inv = 0.5 * (m_inv + m_inv.T)
     ddq = m_inv @ (tau - bias)
@@ -389,62 +377,6 @@ def implicit_damping_flow(m: Array, damping: Array, dq: Array, dt_s: ArrayLike) 
     y_two_halves = _solve_mass(half, m @ y_half)
     y_full = _solve_mass(m + dt_s * jnp.diag(damping), m_dq)
     return 2.0 * y_two_halves - y_full
-
-
-def mass_matrix_derivatives(chain: Chain, q: Array) -> tuple[Array, Array]:
-    """``(M(q), dM/dq)``: ``(n, n)`` and ``(n, n, n)`` with ``[k] = dM/dq_k``, kg m^2 (/rad).
-
-    3D chains: analytic, from the derivatives of the link Jacobians of
-    :func:`mass_matrix` (revolute joints: a vector fixed to link ``k`` or beyond turns with
-    ``dv/dq_k = z_k x v``), as broadcast products over ``(link, joint, joint, 3)``: for the
-    7-DoF arm about 10x faster than forward mode over ``n`` directions through ``M``, and
-    as quick to compile. With ``P[i, k] = z_k x (c_i - o_k)`` (``Jv = lower * P``):
-    ``dJv[i, j]/dq_k = [k < j] z_k x P[i, j] + [j <= k <= i] z_j x P[i, k]``,
-    ``dJw[i, j]/dq_k = [k < j] z_k x z_j``, ``d(R_i I_i R_i^T)/dq_k = [k <= i] (S_k Iw_i -
-    Iw_i S_k)``; likewise the load's Jacobian. Planar chains: forward mode through their
-    (cheap) planar ``M``.
-    """
-    if chain.plane is not None:
-        eye = jnp.eye(chain.n, dtype=q.dtype)
-        return jax.vmap(lambda e: jax.jvp(lambda q_: mass_matrix(chain, q_), (q,), (e,)),
-                        out_axes=(None, 0))(eye)
-    f = frames(chain, q)
-    n = chain.n
-    idx = np.arange(n)
-    lower = (idx[None, :] <= idx[:, None]).astype(float)  # [i, j]: j <= i
-    before = (idx[None, :] < idx[:, None]).astype(float)  # [j, k]: k < j
-    after = 1.0 - before  # [j, k]: j <= k
-    z = f.axes
-
-    p = jnp.cross(z[None, :, :], f.coms[:, None, :] - f.origins[None, :, :])  # (i, k, 3)
-    jv = p * lower[:, :, None]
-    djv = lower[:, :, None, None] * (
-        before[None, :, :, None] * jnp.cross(z[None, None, :, :], p[:, :, None, :])
-        + (after[None, :, :] * lower[:, None, :])[..., None]
-        * jnp.cross(z[None, :, None, :], p[:, None, :, :]))  # (i, j, k, 3)
-    jw = z[None, :, :] * lower[:, :, None]
-    djw = (lower[:, :, None, None] * before[None, :, :, None]
-           * jnp.cross(z[None, :, :], z[:, None, :])[None])  # (i, j, k, 3)
-    rot_t = jnp.swapaxes(f.rotations, -1, -2)
-    inertia_world = f.rotations @ chain.link_inertia_kg_m2 @ rot_t  # (i, 3, 3)
-    i_jw = jnp.swapaxes(inertia_world @ jnp.swapaxes(jw, 1, 2), 1, 2)  # (i, j, 3)
-    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * jv[:, :, None, :] * jv[:, None, :, :]
-                + jw[:, :, None, :] * i_jw[:, None, :, :], axis=(0, 3))
-    # half of d(Jv^T m Jv + Jw^T Iw Jw) from the Jacobians' derivatives, (a, b, k): dots
-    # over (link, 3) (this runs vmapped, not inside a rollout's loop)
-    half = jnp.einsum("iakc,ibc->abk",
-                      jnp.concatenate([chain.link_mass_kg[:, None, None, None] * djv, djw], 3),
-                      jnp.concatenate([jv, i_jw], 2))
-    # the world inertia's turning: Jw_a . (z_k x Iw Jw_b) - Iw Jw_a . (z_k x Jw_b)
-    spin = (jnp.cross(i_jw[:, None, :, :], jw[:, :, None, :])
-            - jnp.cross(jw[:, None, :, :], i_jw[:, :, None, :]))  # (i, a, b, 3)
-    d_inertia = jnp.einsum("iabc,ikc->abk", spin, lower[:, :, None] * z[None, :, :])
-    j_ee = jnp.cross(z, f.ee[None, :] - f.origins)  # (j, 3)
-    dj_ee = (before[:, :, None] * jnp.cross(z[None, :, :], j_ee[:, None, :])
-             + after[:, :, None] * jnp.cross(z[:, None, :], j_ee[None, :, :]))  # (j, k, 3)
-    half = half + chain.load_mass_kg * jnp.einsum("akc,bc->abk", dj_ee, j_ee)
-    dm = half + jnp.swapaxes(half, 0, 1) + d_inertia
-    return m + chain.load_mass_kg * (j_ee @ j_ee.T), jnp.moveaxis(dm, 2, 0)
 
 
 def implicit_damping_flow_linearised(m: Array, dm_dq: Array, damping: Array, dq: Array,
