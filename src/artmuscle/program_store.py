@@ -126,7 +126,7 @@ class StoredProgram:
         self.prefetched = 0  # of those, loaded by the prefetch thread
 
     def __call__(self, *args: Any) -> Any:
-        import equinox as eqx  # not at the top: the prefetch needs only jax (0.2 s sooner)
+        import equinox as eqx  # see __init__
 
         directory = program_dir()
         if directory is None:
@@ -182,7 +182,7 @@ class StoredProgram:
 
     def _store(self, path: Path, static: Any, dynamic_def: Any,
                avals: list[jax.ShapeDtypeStruct]) -> Any:
-        import equinox as eqx  # not at the top: the prefetch needs only jax (0.2 s sooner)
+        import equinox as eqx  # see __init__
         from jax import export
 
         out_def: list[Any] = []

@@ -136,8 +136,8 @@ class Arm(eqx.Module):
         parts = [q, z1 if dq is None else float_array(dq).reshape(n),
                  z2 if pressures_pa is None else float_array(pressures_pa)
                  .reshape(2 * n),
-                 z2 if pressure_rates_pa_s is None else jnp.asarray(pressure_rates_pa_s,
-                                                                    dtype=float).reshape(2 * n)]
+                 z2 if pressure_rates_pa_s is None
+                 else float_array(pressure_rates_pa_s).reshape(2 * n)]
         if self._braid is not None:
             parts.append(z2)
         return jnp.concatenate(parts)

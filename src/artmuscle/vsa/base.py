@@ -133,7 +133,7 @@ class CompliantActuator(eqx.Module):
 def torque_at_nm(act: CompliantActuator, deflection_rad: ArrayLike,
                  setting: ArrayLike) -> Array:
     """Torque at a given deflection and setting, N m (jitted entry point)."""
-    return act.torque_nm(float_array(deflection_rad), jnp.asarray(setting, float))
+    return act.torque_nm(jnp.asarray(deflection_rad, float), jnp.asarray(setting, float))
 
 
 @eqx.filter_jit
