@@ -178,8 +178,12 @@ def test_mpc_throw_over_udp_in_lockstep_matches_the_simulation(arm) -> None:
     plant, dt = parse_plant("mismatch:nominal", arm, 3)
     with SimulatedModule(arm, "127.0.0.1", 0, plant=plant, internal_dt_s=dt, sensor_seed=3,
                          lockstep=True) as mod:
+        # init_timeout_s: how long a lockstep tick waits for its frame; a loaded machine
+        # once took over the default 2 s (a 7-DoF compile beside the suite: stopped at tick
+        # 173 of 300, no_feedback), and lockstep is the mode the load must not change
         cfg = LoopConfig(period_ms=5, duration_s=plan.duration_s, lockstep=True,
-                         slew_rate_bar_s=plan.slew_bar_s(), limit_action="vent-agonist")
+                         slew_rate_bar_s=plan.slew_bar_s(), limit_action="vent-agonist",
+                         init_timeout_s=60.0)
         with ModuleDriver(mod.address, adc_channels=arm.n_joints, counters=arm.n_joints,
                           error_words=1, period_ms=5, n_muscles=arm.n_muscles) as drv:
             report, trace = run_loop(drv, arm, plan.controller, cfg, fallback=plan.fallback)
