@@ -78,8 +78,10 @@ def mpc_mismatch(quick: bool) -> ExperimentOutput:
     return ExperimentOutput(claims, [fig], {"final_error_deg": err, "plan": _solver_data(out)})
 
 
-#: RK4 step of the 7-DoF problems: the wrist links' small inertias make the default 0.01 s
-#: step diverge within a few steps (measured: 0.02 and 0.01 s blow up, 0.005 s holds).
+#: Step of the 7-DoF problems. Plain RK4 at 0.01 s diverges on the wrist links' stiff damping
+#: modes; the tasks now take the split step above 5 ms (``tasks.split_damping``), so 0.01 s
+#: runs, but its programs compile longer: the quick experiment took 123 s at 0.01 s against
+#: 94 s at 0.005 s (compiles 33 + 57 against 29 + 39 s; 2026-12-24), and 0.005 s stays.
 ARM7_DT_S = 0.005
 
 
