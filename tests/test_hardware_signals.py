@@ -78,6 +78,28 @@ def test_each_fatal_signal_raises_once_then_is_ignored(sig) -> None:
     assert signal.getsignal(sig) == before  # the previous handler is back
 
 
+def test_a_signal_inside_a_deferred_block_is_raised_at_its_end() -> None:
+    """A tick's record (its log row and its count) is not cut by a signal: the interrupt
+    comes when the block ends, once (the CI run where the JSON said 151 ticks and the log
+    held 150 rows)."""
+    done = []
+    with fatal_signals_as_interrupt() as guard:
+        with pytest.raises(KeyboardInterrupt), guard.deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler has run: it only noted the signal
+            done.append("row")
+            with guard.deferred():  # nested: the outer block's end raises
+                done.append("count")
+            done.append("after the inner block")
+        assert done == ["row", "count", "after the inner block"]
+        assert guard.raised and not guard.pending
+        os.kill(os.getpid(), signal.SIGTERM)  # a second one while cleaning up: ignored
+        time.sleep(0.01)
+        with guard.deferred():
+            done.append("vented")
+    assert done[-1] == "vented"
+
+
 @pytest.mark.slow(minutes=0.5)  # each: a subprocess that imports JAX and compiles
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP,
                                  signal.SIGQUIT])

@@ -64,7 +64,7 @@ from artmuscle.hardware.safety import (
     ride_through_mask,
     safety_step,
 )
-from artmuscle.hardware.signals import fatal_signals_as_interrupt
+from artmuscle.hardware.signals import SignalGuard, fatal_signals_as_interrupt
 from artmuscle.io.codec import WORD_MAX, pressure_from_word
 from artmuscle.io.trajectory import LogStream, is_complete_log, log_columns
 from artmuscle.model.arm import Arm
@@ -354,6 +354,7 @@ class _Run:
     fallback: Any = None  # (step, state) of the fallback controller, or None
     over_budget: int = 0
     tick_s: list[float] = field(default_factory=list)
+    signals: SignalGuard = field(default_factory=SignalGuard)  # defers a signal over a record
 
 
 def _decide(run: _Run, step_fn, cs, t_s: float, x: np.ndarray, start: float):
@@ -424,8 +425,9 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
         p_est = driver.pressures_of(driver.send_pressures(out.u_pa))
         if time.perf_counter() > target + period_s:
             run.missed += 1
-        rec.add(start, k * period_s, fb.q, fb.dq, p_est, fb.last_label,
-                not fresh_since_tick, frame_age_s)
+        with run.signals.deferred():  # an interrupt never splits a row from its count
+            rec.add(start, k * period_s, fb.q, fb.dq, p_est, fb.last_label,
+                    not fresh_since_tick, frame_age_s)
         fresh_since_tick = False
         k += 1
         if out.stop:
@@ -481,6 +483,7 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
     gc_was_enabled = gc.isenabled()
     gc.collect()
     with fatal_signals_as_interrupt() as signals:
+        run.signals = signals
         try:
             init_fn, step_fn = compile_controller(controller, arm)
             if fallback is not None:
