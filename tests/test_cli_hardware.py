@@ -100,7 +100,10 @@ def test_run_with_a_module_fault_exits_1_unless_ridden_through(module, tmp_path)
                                 "--duration-s", "0.3", "--ride-through", "fault", "--json"])
         assert r.exit_code == 0, r.output
         doc = json.loads(r.stdout)
-        assert doc["ok"] and doc["module_fault_frames"] > 0 and doc["safety_events"] == 0
+        assert doc["ok"] and doc["module_fault_frames"] > 0
+        # the fault is ridden through: no module_fault event (a loaded CI machine once
+        # starved the in-process module for a watchdog period: 1 watchdog event, not this)
+        assert "module_fault" not in doc["safety_events_by_kind"], doc["safety_events_by_kind"]
     finally:
         module.set_error_status((0, 0, 0, 0))
 
