@@ -142,12 +142,16 @@ def test_identify_on_a_rosbag2_and_an_mcap_file_gives_the_csv_parameters(logs):
         text = r.stdout
         docs.append(json.loads(text[text.index("{"):text.rindex("}") + 1]))
     # the same fit to rounding (compiled at LLVM -O0, as the suite runs, eps0 differed in its
-    # 17th digit between the CSV and the bags)
+    # 17th digit between the CSV and the bags). The jointly fitted values and their relative
+    # stds are compared, not the reported parameters: eps0 sits at the identifiability
+    # threshold on this short log, and a CI run once reported it null from the CSV and
+    # fitted from the bag (here its relative std is 0.0996 from all three, the threshold 0.1)
     for doc in docs[1:]:
         assert doc["parameters"].keys() == docs[0]["parameters"].keys()
-        for name, value in doc["parameters"].items():
-            ref = docs[0]["parameters"][name]
-            assert value == (pytest.approx(ref, rel=1e-9) if isinstance(ref, float) else ref), name
+        for name, info in doc["identifiability"].items():
+            ref = docs[0]["identifiability"][name]
+            assert info["value"] == pytest.approx(ref["value"], rel=1e-9), name
+            assert info["relative_std"] == pytest.approx(ref["relative_std"], rel=1e-6), name
     assert docs[1]["decimated"] == docs[2]["decimated"] == {}
 
 
