@@ -61,6 +61,34 @@ def _rollout(step, x0, us):
 
 rollout = eqx.filter_jit(_rollout)
 
+
+def test_jacobians_along_a_rollout_equal_each_steps_and_share_the_damping_terms():
+    """``RK4Discretisation.jacobians_along`` (the split step's mass-matrix terms computed
+    once per knot) gives each step's :meth:`jacobians` on a rollout, with and without held
+    joints; off a rollout (``q`` of the next knot moved) the shared terms show, so the
+    comparison is not vacuous."""
+    arm = load_robot("thesis_arm_2dof")  # the split step works on any arm; compiles fast
+    n = arm.n_joints
+    lo, hi = arm.pressure_bounds_pa
+    us = lo + (hi - lo) * jax.random.uniform(jax.random.PRNGKey(5), (6, 2 * n))
+    x0 = arm.make_state(0.3 * jax.random.normal(jax.random.PRNGKey(6), (n,)),
+                        pressures_pa=0.5 * (lo + hi))
+    along = eqx.filter_jit(lambda d, xs, us: d.jacobians_along(xs, us))
+    each = eqx.filter_jit(lambda d, xs, us: jax.vmap(d.jacobians)(xs[:-1], us))
+    for model in (arm, arm.with_imperfections(held_joints=(0,))):
+        step = RK4Discretisation(model, 0.01, implicit_damping=True)
+        xs = rollout(step, x0, us)
+        for got, want in zip(along(step, xs, us), each(step, xs, us), strict=True):
+            scale = np.abs(np.asarray(want)).max()
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13 * scale)
+    step = RK4Discretisation(arm, 0.01, implicit_damping=True)
+    xs = rollout(step, x0, us)
+    moved = xs.at[1:, :n].add(0.05)
+    # the joint rates' rows, along (q, dq): where the damping acts
+    fx_along, fx_each = (np.asarray(f(step, moved, us)[0])[:, n:2 * n, :2 * n]
+                         for f in (along, each))
+    assert np.abs(fx_along - fx_each).max() > 1e-4 * np.abs(fx_each).max()
+
 # Measured (split step at 10 ms against RK4 at 0.25 ms, 3 s, the guess's controls in bar
 # through the task's input map): throw guess 1.43 deg and 0.61 rad/s at most (plain RK4 at
 # 5 ms: 0.0014 deg; the split costs accuracy where RK4 is stable); from near the lock

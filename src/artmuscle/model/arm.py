@@ -334,19 +334,32 @@ class Arm(eqx.Module):
         n = self.n_joints
         return x.at[n:2 * n].set(self._damped_rates(x[:n], x[n:2 * n], dt_s))
 
-    def damping_step_linearised(self, x: Array, dt_s: ArrayLike
+    def damping_terms(self, x: Array) -> tuple[Array, Array] | None:
+        """What :meth:`damping_step_linearised` needs of ``q`` alone: ``M(q)`` ``(n, n)`` and
+        ``dM/dq`` ``(n, n, n)`` (``[k]``: along ``q_k``; forward mode over ``n`` directions),
+        ``None`` with held joints (their linearisation takes forward mode through the
+        step). The damping leaves ``q`` unchanged, so a split step's second half and the next
+        step's first run at the same ``q`` and can share these
+        (:meth:`artmuscle.ocp.RK4Discretisation.jacobians_along`)."""
+        if self.moving_joints is not None:
+            return None
+        n = self.n_joints
+        return jax.vmap(
+            lambda e: jax.jvp(lambda q_: chain_mod.mass_matrix(self.chain, q_), (x[:n],), (e,)),
+            out_axes=(None, 0))(jnp.eye(n, dtype=x.dtype))
+
+    def damping_step_linearised(self, x: Array, dt_s: ArrayLike,
+                                terms: tuple[Array, Array] | None = None
                                 ) -> tuple[Array, Callable[[Array], Array]]:
         """:meth:`damping_step` and its Jacobian as a map on tangents ``(nx, m) -> (nx, m)``
         (only the ``dq`` rows change, through ``q`` and ``dq``): analytic from ``dM/dq``
-        (:func:`artmuscle.model.chain.implicit_damping_flow_linearised`), or, with held
-        joints, forward mode over the ``2n`` directions."""
+        (:func:`artmuscle.model.chain.implicit_damping_flow_linearised`; ``terms``, the
+        :meth:`damping_terms` of ``x`` when already known), or, with held joints, forward
+        mode over the ``2n`` directions."""
         n = self.n_joints
         q, dq = x[:n], x[n:2 * n]
         if self.moving_joints is None:  # analytic, from dM/dq (n directions, not 2n)
-            eye = jnp.eye(n, dtype=x.dtype)
-            m, dm_dq = jax.vmap(
-                lambda e: jax.jvp(lambda q_: chain_mod.mass_matrix(self.chain, q_), (q,), (e,)),
-                out_axes=(None, 0))(eye)
+            m, dm_dq = self.damping_terms(x) if terms is None else terms
             dq_new, j_q, j_dq = chain_mod.implicit_damping_flow_linearised(
                 m, dm_dq, self.joints.damping_nms_rad, dq, dt_s)
         else:

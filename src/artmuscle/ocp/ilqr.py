@@ -393,9 +393,11 @@ def _linearise(ocp: OptimalControlProblem, xs: Array, us: Array,
         return ocp.dt_s * ocp.running_cost(z[:nx], z[nx:])
 
     dyn = ocp.dynamics
-    jacobians = (dyn.jacobians if hasattr(dyn, "jacobians")
-                 else jax.jacfwd(dyn, argnums=(0, 1)))
-    fx, fu = jax.vmap(jacobians)(xs[:-1], us)
+    if hasattr(dyn, "jacobians_along"):  # xs is the rollout of us
+        fx, fu = dyn.jacobians_along(xs, us)
+    else:
+        fx, fu = jax.vmap(getattr(dyn, "jacobians", jax.jacfwd(dyn, argnums=(0, 1))))(
+            xs[:-1], us)
     z = jnp.concatenate([xs[:-1], us], axis=1)
     lz = jax.vmap(jax.grad(running))(z)
     lzz = jax.vmap(jax.hessian(running))(z)

@@ -41,7 +41,29 @@ class DiscreteDynamics(eqx.Module):
     def __call__(self, x: Float[Array, " nx"], u: Float[Array, " nu"]) -> Float[Array, " nx"]:
         """State after one step from ``x`` under the constant control ``u``."""
 
-    def jacobians(self, x: Float[Array, " nx"], u: Float[Array, " nu"]
+    def jacobians_along(self, xs: Float[Array, "N1 nx"], us: Float[Array, "N nu"]
+                        ) -> tuple[Float[Array, "N nx nx"], Float[Array, "N nx nu"]]:
+        """:meth:`jacobians` at every step of a trajectory ``xs`` ``(N + 1, nx)`` that is the
+        rollout of ``us`` ``(N, nu)`` by this step (as in iLQR).
+
+        The same values as vmapping :meth:`jacobians`, but with the split step (one substep,
+        no held joints) what the damping halves need of ``q``
+        (``damping_terms``: the mass matrix and ``dM/dq``) is computed once per knot,
+        ``N + 1`` times instead of ``2N``: the damping leaves ``q`` unchanged, so step
+        ``k``'s second half runs at ``xs[k + 1]``'s ``q``, where step ``k + 1``'s first
+        half runs.
+        """
+        share = (self.implicit_damping and self.substeps == 1
+                 and hasattr(self.continuous, "damping_terms"))
+        terms = jax.vmap(self.continuous.damping_terms)(xs) if share else None
+        if terms is None:
+            return jax.vmap(self.jacobians)(xs[:-1], us)
+        first, last = (jax.tree.map(lambda a: a[:-1], terms),
+                       jax.tree.map(lambda a: a[1:], terms))
+        return jax.vmap(self.jacobians)(xs[:-1], us, (first, last))
+
+    def jacobians(self, x: Float[Array, " nx"], u: Float[Array, " nu"],
+                  damping_terms: tuple[Any, Any] = (None, None)
                   ) -> tuple[Float[Array, "nx nx"], Float[Array, "nx nu"]]:
         """``(df/dx, df/du)`` at ``(x, u)`` (default: forward-mode autodiff of the step)."""
         return jax.jacfwd(self, argnums=(0, 1))(x, u)
@@ -102,7 +124,29 @@ class RK4Discretisation(DiscreteDynamics):
             t = t + h
         return x
 
-    def jacobians(self, x: Float[Array, " nx"], u: Float[Array, " nu"]
+    def jacobians_along(self, xs: Float[Array, "N1 nx"], us: Float[Array, "N nu"]
+                        ) -> tuple[Float[Array, "N nx nx"], Float[Array, "N nx nu"]]:
+        """:meth:`jacobians` at every step of a trajectory ``xs`` ``(N + 1, nx)`` that is the
+        rollout of ``us`` ``(N, nu)`` by this step (as in iLQR).
+
+        The same values as vmapping :meth:`jacobians`, but with the split step (one substep,
+        no held joints) what the damping halves need of ``q``
+        (``damping_terms``: the mass matrix and ``dM/dq``) is computed once per knot,
+        ``N + 1`` times instead of ``2N``: the damping leaves ``q`` unchanged, so step
+        ``k``'s second half runs at ``xs[k + 1]``'s ``q``, where step ``k + 1``'s first
+        half runs.
+        """
+        share = (self.implicit_damping and self.substeps == 1
+                 and hasattr(self.continuous, "damping_terms"))
+        terms = jax.vmap(self.continuous.damping_terms)(xs) if share else None
+        if terms is None:
+            return jax.vmap(self.jacobians)(xs[:-1], us)
+        first, last = (jax.tree.map(lambda a: a[:-1], terms),
+                       jax.tree.map(lambda a: a[1:], terms))
+        return jax.vmap(self.jacobians)(xs[:-1], us, (first, last))
+
+    def jacobians(self, x: Float[Array, " nx"], u: Float[Array, " nu"],
+                  damping_terms: tuple[Any, Any] = (None, None)
                   ) -> tuple[Float[Array, "nx nx"], Float[Array, "nx nu"]]:
         """``(df/dx, df/du)`` of the step, exact (the chain rule through the RK4 stages).
 
@@ -114,6 +158,8 @@ class RK4Discretisation(DiscreteDynamics):
         ``x_i = x + a_i h k_{i-1}`` (``a = 0, 1/2, 1/2, 1``):
         ``dk_i/dz = F_x(x_i) dx_i/dz + [0, F_u(x_i)]``, ``dx_i/dz = dx/dz + a_i h dk_{i-1}/dz``,
         ``x_next = x + h/6 sum w_i k_i`` (``w = 1, 2, 2, 1``), and likewise its Jacobian.
+        ``damping_terms``: the split step's ``damping_terms`` at ``x`` and at the step's end
+        when known (one substep; :meth:`jacobians_along`), ``None`` each: computed here.
         """
         nx, nu = x.shape[0], u.shape[0]
         dtype = x.dtype
@@ -122,10 +168,10 @@ class RK4Discretisation(DiscreteDynamics):
         # the split step (implicit_damping): damping half step, RK4 without it, half step
         model = self.continuous.without_damping() if self.implicit_damping else self.continuous
 
-        def damping(xi, dxi):
+        def damping(xi, dxi, terms=None):
             if not self.implicit_damping:
                 return xi, dxi
-            xn, apply = self.continuous.damping_step_linearised(xi, 0.5 * h)
+            xn, apply = self.continuous.damping_step_linearised(xi, 0.5 * h, terms)
             return xn, apply(dxi)
 
         def rate_and_jacobian(t, xi):
@@ -142,8 +188,11 @@ class RK4Discretisation(DiscreteDynamics):
 
         a_next, a_this, weights = rk4_tableau(dtype)
 
+        if self.substeps > 1 and any(t is not None for t in damping_terms):
+            raise ConfigError("RK4Discretisation.jacobians: damping_terms need substeps=1")
+
         def substep(carry, i_sub):
-            x0, dx0 = damping(*carry)  # state and its Jacobian d x / d z, (nx, nx + nu)
+            x0, dx0 = damping(*carry, damping_terms[0])  # the state and d x / d z, (nx, nz)
             t0 = i_sub * h
 
             def stage(c, coef):
@@ -155,7 +204,7 @@ class RK4Discretisation(DiscreteDynamics):
 
             init = (x0, dx0, jnp.zeros_like(x0), jnp.zeros_like(dx0))
             (_, _, acc, dacc), _ = jax.lax.scan(stage, init, (a_next, a_this, weights))
-            return damping(x0 + (h / 6.0) * acc, dx0 + (h / 6.0) * dacc), None
+            return damping(x0 + (h / 6.0) * acc, dx0 + (h / 6.0) * dacc, damping_terms[1]), None
 
         dz = jnp.concatenate([jnp.eye(nx, dtype=dtype), jnp.zeros((nx, nu), dtype)], 1)
         (_, jac), _ = jax.lax.scan(substep, (x, dz), jnp.arange(self.substeps, dtype=dtype))

@@ -86,10 +86,15 @@ class ControlledArm(eqx.Module):
         """The same plant without the joints' viscous friction."""
         return ControlledArm(self.arm.without_damping(), self.input_map)
 
-    def damping_step_linearised(self, x: Array, dt_s: ArrayLike
+    def damping_terms(self, x: Array) -> tuple[Array, Array] | None:
+        """:meth:`artmuscle.model.arm.Arm.damping_terms`."""
+        return self.arm.damping_terms(x)
+
+    def damping_step_linearised(self, x: Array, dt_s: ArrayLike,
+                                terms: tuple[Array, Array] | None = None
                                 ) -> tuple[Array, Callable[[Array], Array]]:
         """:meth:`artmuscle.model.arm.Arm.damping_step_linearised` (no control enters)."""
-        return self.arm.damping_step_linearised(x, dt_s)
+        return self.arm.damping_step_linearised(x, dt_s, terms)
 
 
 class Task(eqx.Module):
