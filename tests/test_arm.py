@@ -140,14 +140,19 @@ def test_structured_jacobians_equal_forward_mode_autodiff(robot):
     @eqx.filter_jit
     def both(plant, x, w, vx, vw):
         jvp = jax.jvp(lambda a, b: plant.dynamics(0.0, a, b), (x, w), (vx, vw))
-        return plant.dynamics_and_jacobians(0.0, x, w), jvp
+        k_t, tangent, fu_t = plant.dynamics_and_tangent(0.0, x, w)  # the sparse map
+        return plant.dynamics_and_jacobians(0.0, x, w), jvp, (k_t, tangent(vx[:, None]), fu_t)
 
     for plant, w in plants:
         vx = jnp.asarray(rng.standard_normal(arm.nx)) * jnp.abs(x).clip(1.0)
         vw = jnp.asarray(rng.standard_normal(w.shape[0])) * jnp.abs(w).max()
-        (k, fx, fu), (f0, jvp) = both(plant, x, w, vx, vw)
+        (k, fx, fu), (f0, jvp), (k_t, fx_vx, fu_t) = both(plant, x, w, vx, vw)
         np.testing.assert_allclose(k, f0, rtol=1e-14, atol=1e-14 * float(jnp.abs(f0).max()))
         np.testing.assert_allclose(fx @ vx + fu @ vw, jvp, rtol=1e-11,
+                                   atol=1e-13 * float(jnp.abs(jvp).max()))
+        np.testing.assert_array_equal(k_t, k)
+        np.testing.assert_array_equal(fu_t, fu)
+        np.testing.assert_allclose(fx_vx[:, 0] + fu @ vw, jvp, rtol=1e-11,
                                    atol=1e-13 * float(jnp.abs(jvp).max()))
 
 
@@ -163,20 +168,27 @@ def test_pressure_ordering_agonist_flexes():
 # Jacobian (forward-mode through the chain's mass matrix): the 2-DoF cases check both. The
 # 7-DoF arm's own Jacobians are checked by test_structured_jacobians_equal_forward_mode_autodiff
 # (its stage cases compiled for 36 s (RK4) and 43-61 s (split) of CI and checked nothing more).
-@pytest.mark.parametrize(("robot", "substeps", "implicit_damping"),
-                         [("thesis_arm_2dof", 1, False), ("thesis_arm_2dof", 3, False),
-                          ("thesis_arm_2dof", 2, True)])
-def test_rk4_stage_jacobians_equal_autodiff_of_the_step(robot, substeps, implicit_damping):
+@pytest.mark.parametrize(("robot", "substeps", "implicit_damping", "sparse"),
+                         [("thesis_arm_2dof", 1, False, False),
+                          ("thesis_arm_2dof", 3, False, False),
+                          ("thesis_arm_2dof", 2, True, False),
+                          ("thesis_arm_2dof", 1, True, True)])
+def test_rk4_stage_jacobians_equal_autodiff_of_the_step(robot, substeps, implicit_damping,
+                                                         sparse, monkeypatch):
     """The iLQR's hand-chained RK4 Jacobian is the derivative of the step it linearises
-    (also of the split step with implicit damping)."""
+    (also of the split step with implicit damping, and chained with the arm's sparse
+    tangent map, which the 7-DoF arm's size selects: forced here)."""
+    from artmuscle.ocp import problem
     from artmuscle.ocp.problem import RK4Discretisation
 
+    if sparse:
+        monkeypatch.setattr(problem, "STRUCTURED_TANGENT_MIN_NX", 0)
     arm = load_robot(robot)
     n = arm.n_joints
     rng = np.random.default_rng(1)
     x, u = random_state_and_command(arm, rng)
     step = RK4Discretisation(arm, 0.01, substeps=substeps, implicit_damping=implicit_damping)
-    fx, fu = eqx.filter_jit(step.jacobians)(x, u)
+    fx, fu = eqx.filter_jit(lambda s, a, b: s.jacobians(a, b))(step, x, u)  # traced anew
     # against forward-mode autodiff of the step in a random direction (one JVP compiles
     # much faster than the full jacfwd of a 7-DoF step)
     vx = jnp.asarray(rng.standard_normal(arm.nx)) * jnp.abs(x).clip(1.0)

@@ -1,5 +1,6 @@
 """Rigid-body dynamics: closed-form 2-link equations, MuJoCo cross-check, energy."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -175,3 +176,25 @@ def test_forward_dynamics_linearisation_equals_autodiff(planar):
     ref = jax.jit(jax.jacfwd(lambda z: ch.forward_dynamics(chain, z[:n], z[n:2 * n],
                                                            tau + a @ (z - z0))))(z0)
     np.testing.assert_allclose(jac, ref, rtol=1e-8, atol=1e-8 * float(jnp.abs(ref).max()))
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_analytic_mass_matrix_derivatives_equal_forward_mode(planar):
+    """``dM/dq`` from the link Jacobians' derivatives is forward mode through ``M(q)`` (3D
+    chain with a load and full inertia tensors, and the planar path), and ``M`` is
+    :func:`mass_matrix`'s."""
+    rng = np.random.default_rng(11)
+    if planar:
+        chain = ch.Chain(**_random_planar_chain_kwargs(rng, 3))
+    else:
+        chain = load_robot("thesis_arm_7dof").with_load(0.3).chain
+        a = rng.normal(size=(chain.n, 3, 3))
+        chain = eqx.tree_at(lambda c: c.link_inertia_kg_m2, chain,
+                            jnp.asarray(a @ np.swapaxes(a, 1, 2) * 1e-2))  # full tensors
+    q = jnp.asarray(rng.normal(size=chain.n))
+    m, dm = jax.jit(ch.mass_matrix_derivatives)(chain, q)
+    ref = jax.jit(jax.jacfwd(lambda qq: ch.mass_matrix(chain, qq)))(q)  # (a, b, k)
+    np.testing.assert_allclose(m, jax.jit(ch.mass_matrix)(chain, q), rtol=1e-12, atol=1e-14)
+    assert dm.shape == (chain.n, chain.n, chain.n)
+    np.testing.assert_allclose(dm, jnp.moveaxis(ref, 2, 0), rtol=1e-9,
+                               atol=1e-11 * float(jnp.abs(ref).max()))

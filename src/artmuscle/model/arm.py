@@ -44,6 +44,16 @@ from artmuscle.model.valve import (
 )
 
 
+class _Linearisation(eqx.Module):
+    """The nonzero blocks of the thesis arm's ``df/dx``: ``acceleration`` ``(n, 4n)``
+    (``d ddq / d(q, dq, P)``), ``ddp_dq`` ``(2n,)`` (``d ddP_m / dq`` of muscle ``m``'s own
+    joint) and ``wn`` ``(2n,)`` (``d ddP/dP = -wn^2``, ``d ddP/d dP = -2 wn``)."""
+
+    acceleration: Array
+    ddp_dq: Array
+    wn: Array
+
+
 class Arm(eqx.Module):
     """A serial arm whose every joint is an antagonistic McKibben pair.
 
@@ -263,11 +273,55 @@ class Arm(eqx.Module):
         Used by the iLQR linearisation (:class:`artmuscle.ocp.RK4Discretisation`).
         """
         del t
-        if self.imperfections is not None or self.valve.vent_scale is not None:
-            # the general case (imperfections, a fill/vent valve): forward mode
+        if self._needs_forward_mode:
             (fx, fu), f = jacobians_and_value(lambda xx, uu: self.dynamics(0.0, xx, uu), x,
                                               pressure_des_pa)
             return f, fx, fu
+        f, lin, fu = self._linearisation(x, pressure_des_pa)
+        n = self.n_joints
+        eye_n, eye_m = jnp.eye(n, dtype=x.dtype), jnp.eye(2 * n, dtype=x.dtype)
+        z_nn, z_nm = jnp.zeros((n, n), x.dtype), jnp.zeros((n, 2 * n), x.dtype)
+        z_mn, z_mm = jnp.zeros((2 * n, n), x.dtype), jnp.zeros((2 * n, 2 * n), x.dtype)
+        fx = jnp.block([
+            [z_nn, eye_n, z_nm, z_nm],
+            [lin.acceleration[:, :n], lin.acceleration[:, n:2 * n], lin.acceleration[:, 2 * n:],
+             z_nm],
+            [z_mn, z_mn, z_mm, eye_m],
+            [jnp.repeat(eye_n, 2, axis=0) * lin.ddp_dq[:, None], z_mn, -jnp.diag(lin.wn**2),
+             -jnp.diag(2.0 * lin.wn)],
+        ])
+        return f, fx, fu
+
+    def dynamics_and_tangent(self, t: ArrayLike, x: Array, pressure_des_pa: Array
+                             ) -> tuple[Array, Callable[[Array], Array], Array]:
+        """:meth:`dynamics_and_jacobians` with ``df/dx`` as a map on tangents
+        ``(6n, m) -> (6n, m)`` that skips its zeros: only the ``ddq`` rows are dense, the
+        ``q`` and ``P`` rows copy ``dq`` and ``dP``, each ``ddP`` row has three entries.
+        ``(f, v -> df/dx v, df/dPdes)``; the same values to rounding (the sums skip the
+        zeros). With imperfections or a fill/vent valve: the dense Jacobian's product."""
+        if self._needs_forward_mode:
+            f, fx, fu = self.dynamics_and_jacobians(t, x, pressure_des_pa)
+            return f, lambda v: fx @ v, fu
+        f, lin, fu = self._linearisation(x, pressure_des_pa)
+        n = self.n_joints
+
+        def apply(v: Array) -> Array:
+            ddp = (lin.ddp_dq[:, None] * jnp.repeat(v[:n], 2, axis=0)
+                   - (lin.wn ** 2)[:, None] * v[2 * n:4 * n] - (2.0 * lin.wn)[:, None] * v[4 * n:])
+            return jnp.concatenate([v[n:2 * n], lin.acceleration @ v[:4 * n], v[4 * n:], ddp])
+
+        return f, apply, fu
+
+    @property
+    def _needs_forward_mode(self) -> bool:
+        """Whether :meth:`dynamics_and_jacobians` takes forward mode through
+        :meth:`dynamics` (imperfections, a fill/vent valve) instead of the structure."""
+        return self.imperfections is not None or self.valve.vent_scale is not None
+
+    def _linearisation(self, x: Array, pressure_des_pa: Array
+                       ) -> tuple[Array, _Linearisation, Array]:
+        """``(f, the nonzero blocks of df/dx, df/dPdes)`` of the thesis arm (no
+        imperfections): see :meth:`dynamics_and_jacobians`."""
         n = self.n_joints
         q, dq, p, dp = self.split_state(x)
         # every joint's torque (and each muscle's wn) depends on that joint's own q, dq and
@@ -286,24 +340,13 @@ class Arm(eqx.Module):
         dtau = jnp.concatenate([eye_n * d_tau[0], eye_n * d_tau[1],
                                 _interleave(eye_n * d_tau[2], eye_n * d_tau[3])], axis=1)
         lin = chain_mod.forward_dynamics_linearisation(self.chain, q, dq, tau)
-        ddq = lin.ddq
-        jac = lin.acceleration_jacobian(dtau)
-        a_q, a_dq, a_p = jac[:, :n], jac[:, n:2 * n], jac[:, 2 * n:]
-        dwn_dq = jnp.repeat(eye_n, 2, axis=0) * d_wn[0][:, None]  # (2n, n)
         ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
-        # ddP = wn^2 (Pdes - P) - 2 wn dP
-        dddp_dwn = 2.0 * wn * (pressure_des_pa - p) - 2.0 * dp
-        eye_n, eye_m = jnp.eye(n, dtype=x.dtype), jnp.eye(2 * n, dtype=x.dtype)
-        z_nn, z_nm = jnp.zeros((n, n), x.dtype), jnp.zeros((n, 2 * n), x.dtype)
-        z_mn, z_mm = jnp.zeros((2 * n, n), x.dtype), jnp.zeros((2 * n, 2 * n), x.dtype)
-        fx = jnp.block([
-            [z_nn, eye_n, z_nm, z_nm],
-            [a_q, a_dq, a_p, z_nm],
-            [z_mn, z_mn, z_mm, eye_m],
-            [dddp_dwn[:, None] * dwn_dq, z_mn, -jnp.diag(wn**2), -jnp.diag(2.0 * wn)],
-        ])
-        fu = jnp.concatenate([jnp.zeros((2 * n, 2 * n), x.dtype), z_mm, jnp.diag(wn**2)])
-        return jnp.concatenate([dq, ddq, dp, ddp]), fx, fu
+        # ddP = wn^2 (Pdes - P) - 2 wn dP; wn of muscle m depends on its joint's q alone
+        ddp_dq = (2.0 * wn * (pressure_des_pa - p) - 2.0 * dp) * d_wn[0]
+        fu = jnp.concatenate([jnp.zeros((4 * n, 2 * n), x.dtype), jnp.diag(wn**2)])
+        return (jnp.concatenate([dq, lin.ddq, dp, ddp]),
+                _Linearisation(acceleration=lin.acceleration_jacobian(dtau), ddp_dq=ddp_dq,
+                               wn=wn), fu)
 
     def step(self, x: Array, pressure_des_pa: Array, dt_s: ArrayLike,
              implicit_damping: bool = False) -> Array:
@@ -336,17 +379,15 @@ class Arm(eqx.Module):
 
     def damping_terms(self, x: Array) -> tuple[Array, Array] | None:
         """What :meth:`damping_step_linearised` needs of ``q`` alone: ``M(q)`` ``(n, n)`` and
-        ``dM/dq`` ``(n, n, n)`` (``[k]``: along ``q_k``; forward mode over ``n`` directions),
+        ``dM/dq`` ``(n, n, n)`` (``[k]``: along ``q_k``;
+        :func:`artmuscle.model.chain.mass_matrix_derivatives`),
         ``None`` with held joints (their linearisation takes forward mode through the
         step). The damping leaves ``q`` unchanged, so a split step's second half and the next
         step's first run at the same ``q`` and can share these
         (:meth:`artmuscle.ocp.RK4Discretisation.jacobians_along`)."""
         if self.moving_joints is not None:
             return None
-        n = self.n_joints
-        return jax.vmap(
-            lambda e: jax.jvp(lambda q_: chain_mod.mass_matrix(self.chain, q_), (x[:n],), (e,)),
-            out_axes=(None, 0))(jnp.eye(n, dtype=x.dtype))
+        return chain_mod.mass_matrix_derivatives(self.chain, x[:self.n_joints])
 
     def damping_step_linearised(self, x: Array, dt_s: ArrayLike,
                                 terms: tuple[Array, Array] | None = None

@@ -379,6 +379,62 @@ def implicit_damping_flow(m: Array, damping: Array, dq: Array, dt_s: ArrayLike) 
     return 2.0 * y_two_halves - y_full
 
 
+def mass_matrix_derivatives(chain: Chain, q: Array) -> tuple[Array, Array]:
+    """``(M(q), dM/dq)``: ``(n, n)`` and ``(n, n, n)`` with ``[k] = dM/dq_k``, kg m^2 (/rad).
+
+    3D chains: analytic, from the derivatives of the link Jacobians of
+    :func:`mass_matrix` (revolute joints: a vector fixed to link ``k`` or beyond turns with
+    ``dv/dq_k = z_k x v``), as broadcast products over ``(link, joint, joint, 3)``: for the
+    7-DoF arm about 10x faster than forward mode over ``n`` directions through ``M``, and
+    as quick to compile. With ``P[i, k] = z_k x (c_i - o_k)`` (``Jv = lower * P``):
+    ``dJv[i, j]/dq_k = [k < j] z_k x P[i, j] + [j <= k <= i] z_j x P[i, k]``,
+    ``dJw[i, j]/dq_k = [k < j] z_k x z_j``, ``d(R_i I_i R_i^T)/dq_k = [k <= i] (S_k Iw_i -
+    Iw_i S_k)``; likewise the load's Jacobian. Planar chains: forward mode through their
+    (cheap) planar ``M``.
+    """
+    if chain.plane is not None:
+        eye = jnp.eye(chain.n, dtype=q.dtype)
+        return jax.vmap(lambda e: jax.jvp(lambda q_: mass_matrix(chain, q_), (q,), (e,)),
+                        out_axes=(None, 0))(eye)
+    f = frames(chain, q)
+    n = chain.n
+    idx = np.arange(n)
+    lower = (idx[None, :] <= idx[:, None]).astype(float)  # [i, j]: j <= i
+    before = (idx[None, :] < idx[:, None]).astype(float)  # [j, k]: k < j
+    after = 1.0 - before  # [j, k]: j <= k
+    z = f.axes
+
+    p = jnp.cross(z[None, :, :], f.coms[:, None, :] - f.origins[None, :, :])  # (i, k, 3)
+    jv = p * lower[:, :, None]
+    djv = lower[:, :, None, None] * (
+        before[None, :, :, None] * jnp.cross(z[None, None, :, :], p[:, :, None, :])
+        + (after[None, :, :] * lower[:, None, :])[..., None]
+        * jnp.cross(z[None, :, None, :], p[:, None, :, :]))  # (i, j, k, 3)
+    jw = z[None, :, :] * lower[:, :, None]
+    djw = (lower[:, :, None, None] * before[None, :, :, None]
+           * jnp.cross(z[None, :, :], z[:, None, :])[None])  # (i, j, k, 3)
+    rot_t = jnp.swapaxes(f.rotations, -1, -2)
+    inertia_world = f.rotations @ chain.link_inertia_kg_m2 @ rot_t  # (i, 3, 3)
+    i_jw = jnp.swapaxes(inertia_world @ jnp.swapaxes(jw, 1, 2), 1, 2)  # (i, j, 3)
+    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * jv[:, :, None, :] * jv[:, None, :, :]
+                + jw[:, :, None, :] * i_jw[:, None, :, :], axis=(0, 3))
+    # half of d(Jv^T m Jv + Jw^T Iw Jw) from the Jacobians' derivatives, (a, b, k): dots
+    # over (link, 3) (this runs vmapped, not inside a rollout's loop)
+    half = jnp.einsum("iakc,ibc->abk",
+                      jnp.concatenate([chain.link_mass_kg[:, None, None, None] * djv, djw], 3),
+                      jnp.concatenate([jv, i_jw], 2))
+    # the world inertia's turning: Jw_a . (z_k x Iw Jw_b) - Iw Jw_a . (z_k x Jw_b)
+    spin = (jnp.cross(i_jw[:, None, :, :], jw[:, :, None, :])
+            - jnp.cross(jw[:, None, :, :], i_jw[:, :, None, :]))  # (i, a, b, 3)
+    d_inertia = jnp.einsum("iabc,ikc->abk", spin, lower[:, :, None] * z[None, :, :])
+    j_ee = jnp.cross(z, f.ee[None, :] - f.origins)  # (j, 3)
+    dj_ee = (before[:, :, None] * jnp.cross(z[None, :, :], j_ee[:, None, :])
+             + after[:, :, None] * jnp.cross(z[:, None, :], j_ee[None, :, :]))  # (j, k, 3)
+    half = half + chain.load_mass_kg * jnp.einsum("akc,bc->abk", dj_ee, j_ee)
+    dm = half + jnp.swapaxes(half, 0, 1) + d_inertia
+    return m + chain.load_mass_kg * (j_ee @ j_ee.T), jnp.moveaxis(dm, 2, 0)
+
+
 def implicit_damping_flow_linearised(m: Array, dm_dq: Array, damping: Array, dq: Array,
                                      dt_s: ArrayLike) -> tuple[Array, Array, Array]:
     """:func:`implicit_damping_flow` and its Jacobians, analytically: ``(y, dy/dq, dy/d(dq))``,

@@ -69,6 +69,13 @@ class DiscreteDynamics(eqx.Module):
         return jax.jacfwd(self, argnums=(0, 1))(x, u)
 
 
+#: From this many states the step's chain rule multiplies with the model's sparse tangent
+#: map (``dynamics_and_tangent``) instead of its dense ``dF/dx``: on the 7-DoF arm (42
+#: states) a dense ``(42, 42) x (42, 56)`` product per stage is mostly zeros; smaller arms
+#: keep the dense product (and the 2-DoF tasks their rounding).
+STRUCTURED_TANGENT_MIN_NX = 24
+
+
 class RK4Discretisation(DiscreteDynamics):
     """Classic fourth-order Runge-Kutta step of continuous dynamics, zero-order hold on ``u``.
 
@@ -174,9 +181,12 @@ class RK4Discretisation(DiscreteDynamics):
             xn, apply = self.continuous.damping_step_linearised(xi, 0.5 * h, terms)
             return xn, apply(dxi)
 
-        def rate_and_jacobian(t, xi):
+        def rate_and_jacobian(t, xi):  # (k, v -> dF/dx v, dF/du)
+            if nx >= STRUCTURED_TANGENT_MIN_NX and hasattr(model, "dynamics_and_tangent"):
+                return model.dynamics_and_tangent(t, xi, u)
             if hasattr(model, "dynamics_and_jacobians"):  # the model's own, exact
-                return model.dynamics_and_jacobians(t, xi, u)
+                k, fx, fu = model.dynamics_and_jacobians(t, xi, u)
+                return k, (lambda v: fx @ v), fu
 
             def rate(xi_, u_):
                 k = model.dynamics(t, xi_, u_) if hasattr(model, "dynamics") else model(
@@ -184,7 +194,7 @@ class RK4Discretisation(DiscreteDynamics):
                 return k, k
 
             (fx, fu), k = jax.jacfwd(rate, argnums=(0, 1), has_aux=True)(xi, u)
-            return k, fx, fu
+            return k, (lambda v: fx @ v), fu
 
         a_next, a_this, weights = rk4_tableau(dtype)
 
@@ -198,8 +208,8 @@ class RK4Discretisation(DiscreteDynamics):
             def stage(c, coef):
                 xi, dxi, acc, dacc = c
                 an, at, w = coef
-                k, fx, fu = rate_and_jacobian(t0 + at * h, xi)
-                dk = (fx @ dxi).at[:, nx:].add(fu)  # fu enters the u columns (no dot)
+                k, tangent, fu = rate_and_jacobian(t0 + at * h, xi)
+                dk = tangent(dxi).at[:, nx:].add(fu)  # fu enters the u columns (no dot)
                 return (x0 + an * h * k, dx0 + an * h * dk, acc + w * k, dacc + w * dk), None
 
             init = (x0, dx0, jnp.zeros_like(x0), jnp.zeros_like(dx0))

@@ -76,6 +76,14 @@ class ControlledArm(eqx.Module):
         k, fx, fp = self.arm.dynamics_and_jacobians(t, x, p)
         return k, fx, fp @ dp_du
 
+    def dynamics_and_tangent(self, t: ArrayLike, x: Array, u_bar: Array
+                             ) -> tuple[Array, Callable[[Array], Array], Array]:
+        """``(f, v -> df/dx v, df/du)``
+        (see :meth:`artmuscle.model.arm.Arm.dynamics_and_tangent`)."""
+        p, dp_du = self.pressures_pa(u_bar), jax.jacfwd(self.pressures_pa)(u_bar)
+        k, tangent, fp = self.arm.dynamics_and_tangent(t, x, p)
+        return k, tangent, fp @ dp_du
+
     # the split step's interface (RK4Discretisation(implicit_damping=True)), in bar
     def step(self, x: Array, u_bar: Array, dt_s: ArrayLike,
              implicit_damping: bool = False) -> Array:
