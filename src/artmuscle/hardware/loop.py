@@ -354,7 +354,6 @@ class _Run:
     fallback: Any = None  # (step, state) of the fallback controller, or None
     over_budget: int = 0
     tick_s: list[float] = field(default_factory=list)
-    signals: SignalGuard = field(default_factory=SignalGuard)  # defers a signal over a record
 
 
 def _decide(run: _Run, step_fn, cs, t_s: float, x: np.ndarray, start: float):
@@ -383,8 +382,9 @@ def _decide(run: _Run, step_fn, cs, t_s: float, x: np.ndarray, start: float):
     return u, cs
 
 
-def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
-    """The fixed-rate ticks (timing, I/O and logging; the decisions are :func:`safety_step`)."""
+def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int, signals: SignalGuard) -> None:
+    """The fixed-rate ticks (timing, I/O and logging; the decisions are :func:`safety_step`);
+    ``signals`` defers a fatal signal over each tick's record."""
     cfg, driver, fb, rec = run.cfg, run.driver, run.fb, run.rec
     assert fb is not None
     period_s = cfg.period_ms * 1e-3
@@ -425,7 +425,7 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int) -> None:
         p_est = driver.pressures_of(driver.send_pressures(out.u_pa))
         if time.perf_counter() > target + period_s:
             run.missed += 1
-        with run.signals.deferred():  # an interrupt never splits a row from its count
+        with signals.deferred():  # an interrupt never splits a row from its count
             rec.add(start, k * period_s, fb.q, fb.dq, p_est, fb.last_label,
                     not fresh_since_tick, frame_age_s)
         fresh_since_tick = False
@@ -483,7 +483,6 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
     gc_was_enabled = gc.isenabled()
     gc.collect()
     with fatal_signals_as_interrupt() as signals:
-        run.signals = signals
         try:
             init_fn, step_fn = compile_controller(controller, arm)
             if fallback is not None:
@@ -498,7 +497,7 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
             # after compiling: a real-time compile would only starve the rest of the machine
             restore, rt_text, cpu_text = apply_realtime(cfg.realtime, cfg.realtime_priority,
                                                         cfg.cpu)
-            _tick_loop(run, step_fn, cs, n_ticks, m)
+            _tick_loop(run, step_fn, cs, n_ticks, m, signals)
         except KeyboardInterrupt:
             run.interrupted = True
             run.stop_reason = "interrupted"
