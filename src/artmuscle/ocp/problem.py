@@ -43,27 +43,12 @@ class DiscreteDynamics(eqx.Module):
 
     def jacobians_along(self, xs: Float[Array, "N1 nx"], us: Float[Array, "N nu"]
                         ) -> tuple[Float[Array, "N nx nx"], Float[Array, "N nx nu"]]:
-        """:meth:`jacobians` at every step of a trajectory ``xs`` ``(N + 1, nx)`` that is the
-        rollout of ``us`` ``(N, nu)`` by this step (as in iLQR).
+        """:meth:`jacobians` at every step of the rollout ``xs`` ``(N + 1, nx)`` of ``us``
+        ``(N, nu)``: ``(N, nx, nx)``, ``(N, nx, nu)`` (a step may share work between
+        neighbouring knots: :meth:`RK4Discretisation.jacobians_along`)."""
+        return jax.vmap(self.jacobians)(xs[:-1], us)
 
-        The same values as vmapping :meth:`jacobians`, but with the split step (one substep,
-        no held joints) what the damping halves need of ``q``
-        (``damping_terms``: the mass matrix and ``dM/dq``) is computed once per knot,
-        ``N + 1`` times instead of ``2N``: the damping leaves ``q`` unchanged, so step
-        ``k``'s second half runs at ``xs[k + 1]``'s ``q``, where step ``k + 1``'s first
-        half runs.
-        """
-        share = (self.implicit_damping and self.substeps == 1
-                 and hasattr(self.continuous, "damping_terms"))
-        terms = jax.vmap(self.continuous.damping_terms)(xs) if share else None
-        if terms is None:
-            return jax.vmap(self.jacobians)(xs[:-1], us)
-        first, last = (jax.tree.map(lambda a: a[:-1], terms),
-                       jax.tree.map(lambda a: a[1:], terms))
-        return jax.vmap(self.jacobians)(xs[:-1], us, (first, last))
-
-    def jacobians(self, x: Float[Array, " nx"], u: Float[Array, " nu"],
-                  damping_terms: tuple[Any, Any] = (None, None)
+    def jacobians(self, x: Float[Array, " nx"], u: Float[Array, " nu"]
                   ) -> tuple[Float[Array, "nx nx"], Float[Array, "nx nu"]]:
         """``(df/dx, df/du)`` at ``(x, u)`` (default: forward-mode autodiff of the step)."""
         return jax.jacfwd(self, argnums=(0, 1))(x, u)
