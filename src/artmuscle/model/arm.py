@@ -277,20 +277,8 @@ class Arm(eqx.Module):
             (fx, fu), f = jacobians_and_value(lambda xx, uu: self.dynamics(0.0, xx, uu), x,
                                               pressure_des_pa)
             return f, fx, fu
-        f, lin, fu = self._linearisation(x, pressure_des_pa)
-        n = self.n_joints
-        eye_n, eye_m = jnp.eye(n, dtype=x.dtype), jnp.eye(2 * n, dtype=x.dtype)
-        z_nn, z_nm = jnp.zeros((n, n), x.dtype), jnp.zeros((n, 2 * n), x.dtype)
-        z_mn, z_mm = jnp.zeros((2 * n, n), x.dtype), jnp.zeros((2 * n, 2 * n), x.dtype)
-        fx = jnp.block([
-            [z_nn, eye_n, z_nm, z_nm],
-            [lin.acceleration[:, :n], lin.acceleration[:, n:2 * n], lin.acceleration[:, 2 * n:],
-             z_nm],
-            [z_mn, z_mn, z_mm, eye_m],
-            [jnp.repeat(eye_n, 2, axis=0) * lin.ddp_dq[:, None], z_mn, -jnp.diag(lin.wn**2),
-             -jnp.diag(2.0 * lin.wn)],
-        ])
-        return f, fx, fu
+        f, tangent, fu = self.dynamics_and_tangent(0.0, x, pressure_des_pa)
+        return f, tangent(jnp.eye(self.nx, dtype=x.dtype)), fu  # the map's exact matrix
 
     def dynamics_and_tangent(self, t: ArrayLike, x: Array, pressure_des_pa: Array
                              ) -> tuple[Array, Callable[[Array], Array], Array]:

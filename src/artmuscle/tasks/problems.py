@@ -71,18 +71,15 @@ class ControlledArm(eqx.Module):
 
     def dynamics_and_jacobians(self, t: ArrayLike, x: Array, u_bar: Array
                                ) -> tuple[Array, Array, Array]:
-        """``(f, df/dx, df/du)`` (see :meth:`artmuscle.model.arm.Arm.dynamics_and_jacobians`)."""
-        p, dp_du = self.pressures_pa(u_bar), jax.jacfwd(self.pressures_pa)(u_bar)
-        k, fx, fp = self.arm.dynamics_and_jacobians(t, x, p)
-        return k, fx, fp @ dp_du
+        """:meth:`artmuscle.model.arm.Arm.dynamics_and_jacobians`, ``u`` in bar."""
+        k, fx, fp = self.arm.dynamics_and_jacobians(t, x, self.pressures_pa(u_bar))
+        return k, fx, fp @ jax.jacfwd(self.pressures_pa)(u_bar)
 
     def dynamics_and_tangent(self, t: ArrayLike, x: Array, u_bar: Array
                              ) -> tuple[Array, Callable[[Array], Array], Array]:
-        """``(f, v -> df/dx v, df/du)``
-        (see :meth:`artmuscle.model.arm.Arm.dynamics_and_tangent`)."""
-        p, dp_du = self.pressures_pa(u_bar), jax.jacfwd(self.pressures_pa)(u_bar)
-        k, tangent, fp = self.arm.dynamics_and_tangent(t, x, p)
-        return k, tangent, fp @ dp_du
+        """:meth:`artmuscle.model.arm.Arm.dynamics_and_tangent`, ``u`` in bar."""
+        k, tangent, fp = self.arm.dynamics_and_tangent(t, x, self.pressures_pa(u_bar))
+        return k, tangent, fp @ jax.jacfwd(self.pressures_pa)(u_bar)
 
     # the split step's interface (RK4Discretisation(implicit_damping=True)), in bar
     def step(self, x: Array, u_bar: Array, dt_s: ArrayLike,
