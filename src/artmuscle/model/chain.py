@@ -186,21 +186,41 @@ def mass_matrix(chain: Chain, q: Array) -> Array:
     return _mass_matrix(chain, frames(chain, q))
 
 
-def _mass_matrix(chain: Chain, f: Frames) -> Array:
+class _LinkJacobians(eqx.Module):
+    """What :func:`_mass_matrix` is built from (world frame): ``lever[i, k] = z_k x (c_i -
+    o_k)`` ``(n, n, 3)`` (unmasked), ``lower[i, j]`` (1 where joint ``j`` moves link ``i``),
+    ``jv = lever * lower``, ``jw`` and ``i_jw`` (the world inertia times ``jw``), all
+    ``(link, joint, 3)``, and the load's ``j_ee`` ``(joint, 3)``."""
+
+    lever: Array
+    lower: Array
+    jv: Array
+    jw: Array
+    i_jw: Array
+    j_ee: Array
+
+
+def _link_jacobians(chain: Chain, f: Frames) -> _LinkJacobians:
     n = chain.n
     lower = jnp.tril(jnp.ones((n, n)))  # lower[i, j] = 1 when joint j moves link i
-    jv = jnp.cross(f.axes[None, :, :], f.coms[:, None, :] - f.origins[None, :, :])
-    jv = jv * lower[:, :, None]  # (i link, j joint, 3)
+    lever = jnp.cross(f.axes[None, :, :], f.coms[:, None, :] - f.origins[None, :, :])
+    jv = lever * lower[:, :, None]  # (i link, j joint, 3)
     jw = f.axes[None, :, :] * lower[:, :, None]
     rot_t = jnp.swapaxes(f.rotations, -1, -2)
     inertia_world = f.rotations @ chain.link_inertia_kg_m2 @ rot_t  # (i, 3, 3)
     i_jw = jnp.swapaxes(inertia_world @ jnp.swapaxes(jw, 1, 2), 1, 2)  # (i, k, a)
+    j_ee = jnp.cross(f.axes, f.ee[None, :] - f.origins)  # (j, 3)
+    return _LinkJacobians(lever=lever, lower=lower, jv=jv, jw=jw, i_jw=i_jw, j_ee=j_ee)
+
+
+def _mass_matrix(chain: Chain, f: Frames, lj: _LinkJacobians | None = None) -> Array:
+    lj = _link_jacobians(chain, f) if lj is None else lj
     # sums of broadcast products, not one dot over two contracted axes (einsum): XLA:CPU
     # does not compile a loop holding such a dot into one kernel (artmuscle.SMALL_LOOP_BYTES)
-    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * jv[:, :, None, :] * jv[:, None, :, :]
-                + jw[:, :, None, :] * i_jw[:, None, :, :], axis=(0, 3))
-    j_ee = jnp.cross(f.axes, f.ee[None, :] - f.origins)  # (j, 3)
-    return m + chain.load_mass_kg * (j_ee @ j_ee.T)
+    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * lj.jv[:, :, None, :]
+                * lj.jv[:, None, :, :] + lj.jw[:, :, None, :] * lj.i_jw[:, None, :, :],
+                axis=(0, 3))
+    return m + chain.load_mass_kg * (lj.j_ee @ lj.j_ee.T)
 
 
 def inverse_dynamics(chain: Chain, q: Array, dq: Array, ddq: Array,
@@ -397,27 +417,19 @@ def mass_matrix_derivatives(chain: Chain, q: Array) -> tuple[Array, Array]:
         return jax.vmap(lambda e: jax.jvp(lambda q_: mass_matrix(chain, q_), (q,), (e,)),
                         out_axes=(None, 0))(eye)
     f = frames(chain, q)
+    lj = _link_jacobians(chain, f)  # the mass matrix's own parts
     n = chain.n
     idx = np.arange(n)
-    lower = (idx[None, :] <= idx[:, None]).astype(float)  # [i, j]: j <= i
     before = (idx[None, :] < idx[:, None]).astype(float)  # [j, k]: k < j
     after = 1.0 - before  # [j, k]: j <= k
-    z = f.axes
-
-    p = jnp.cross(z[None, :, :], f.coms[:, None, :] - f.origins[None, :, :])  # (i, k, 3)
-    jv = p * lower[:, :, None]
+    z, p, lower = f.axes, lj.lever, lj.lower  # lower[i, j]: j <= i
+    jv, jw, i_jw, j_ee = lj.jv, lj.jw, lj.i_jw, lj.j_ee
     djv = lower[:, :, None, None] * (
         before[None, :, :, None] * jnp.cross(z[None, None, :, :], p[:, :, None, :])
         + (after[None, :, :] * lower[:, None, :])[..., None]
         * jnp.cross(z[None, :, None, :], p[:, None, :, :]))  # (i, j, k, 3)
-    jw = z[None, :, :] * lower[:, :, None]
     djw = (lower[:, :, None, None] * before[None, :, :, None]
            * jnp.cross(z[None, :, :], z[:, None, :])[None])  # (i, j, k, 3)
-    rot_t = jnp.swapaxes(f.rotations, -1, -2)
-    inertia_world = f.rotations @ chain.link_inertia_kg_m2 @ rot_t  # (i, 3, 3)
-    i_jw = jnp.swapaxes(inertia_world @ jnp.swapaxes(jw, 1, 2), 1, 2)  # (i, j, 3)
-    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * jv[:, :, None, :] * jv[:, None, :, :]
-                + jw[:, :, None, :] * i_jw[:, None, :, :], axis=(0, 3))
     # half of d(Jv^T m Jv + Jw^T Iw Jw) from the Jacobians' derivatives, (a, b, k): dots
     # over (link, 3) (this runs vmapped, not inside a rollout's loop)
     half = jnp.einsum("iakc,ibc->abk",
@@ -427,12 +439,11 @@ def mass_matrix_derivatives(chain: Chain, q: Array) -> tuple[Array, Array]:
     spin = (jnp.cross(i_jw[:, None, :, :], jw[:, :, None, :])
             - jnp.cross(jw[:, None, :, :], i_jw[:, :, None, :]))  # (i, a, b, 3)
     d_inertia = jnp.einsum("iabc,ikc->abk", spin, lower[:, :, None] * z[None, :, :])
-    j_ee = jnp.cross(z, f.ee[None, :] - f.origins)  # (j, 3)
     dj_ee = (before[:, :, None] * jnp.cross(z[None, :, :], j_ee[:, None, :])
              + after[:, :, None] * jnp.cross(z[:, None, :], j_ee[None, :, :]))  # (j, k, 3)
     half = half + chain.load_mass_kg * jnp.einsum("akc,bc->abk", dj_ee, j_ee)
     dm = half + jnp.swapaxes(half, 0, 1) + d_inertia
-    return m + chain.load_mass_kg * (j_ee @ j_ee.T), jnp.moveaxis(dm, 2, 0)
+    return _mass_matrix(chain, f, lj), jnp.moveaxis(dm, 2, 0)
 
 
 def implicit_damping_flow_linearised(m: Array, dm_dq: Array, damping: Array, dq: Array,
