@@ -9,6 +9,7 @@ import pytest
 from artmuscle.config import load_robot
 from artmuscle.io.mjcf import build_spec
 from artmuscle.model import chain as ch
+from artmuscle.model import chain_spatial
 from artmuscle.model.arm import rk4
 
 L1, LC1, L2, LC2, M1, M2, I1, I2, G = 0.351, 0.125, 0.307, 0.178, 2.7, 2.6, 0.02, 0.0144, 9.81
@@ -198,3 +199,29 @@ def test_analytic_mass_matrix_derivatives_equal_forward_mode(planar):
     assert dm.shape == (chain.n, chain.n, chain.n)
     np.testing.assert_allclose(dm, jnp.moveaxis(ref, 2, 0), rtol=1e-9,
                                atol=1e-11 * float(jnp.abs(ref).max()))
+
+
+def test_spatial_newton_euler_derivatives_equal_forward_mode():
+    """The closed-form torques and Jacobians of :mod:`artmuscle.model.chain_spatial` are
+    :func:`inverse_dynamics` and forward mode through it (7-DoF arm with a load and full
+    inertia tensors, gravity, nonzero rates and accelerations), and each term counts: with
+    the rates at zero the velocity terms vanish from both."""
+    rng = np.random.default_rng(12)
+    chain = load_robot("thesis_arm_7dof").with_load(0.3).chain
+    a = rng.normal(size=(chain.n, 3, 3))
+    chain = eqx.tree_at(lambda c: c.link_inertia_kg_m2, chain,
+                        jnp.asarray(a @ np.swapaxes(a, 1, 2) * 1e-2))
+
+    @jax.jit
+    def both(q, dq, ddq):
+        ref = jax.jacfwd(lambda qq, vv: ch.inverse_dynamics(chain, qq, vv, ddq),
+                         argnums=(0, 1))(q, dq)
+        return (chain_spatial.inverse_dynamics_derivatives(chain, ch.frames(chain, q), dq, ddq),
+                (ch.inverse_dynamics(chain, q, dq, ddq), *ref))
+
+    for scale_dq in (3.0, 0.0):
+        q, dq, ddq = (jnp.asarray(rng.normal(size=chain.n)) * s for s in (1.0, scale_dq, 20.0))
+        got, ref = both(q, dq, ddq)
+        for g, r in zip(got, ref, strict=True):
+            np.testing.assert_allclose(g, r, rtol=1e-9, atol=1e-11 * float(jnp.abs(r).max()))
+    assert float(jnp.abs(got[2]).max()) == 0.0  # dtau/d(dq) at rest

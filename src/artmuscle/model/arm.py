@@ -267,9 +267,8 @@ class Arm(eqx.Module):
         through ``wn(V(q))``; each joint's torque and each muscle's ``wn`` depend on that
         joint's own variables (diagonal Jacobians: 4 forward-mode directions in all); the
         joint accelerations' Jacobian is ``M^-1 (dtau - dID/d(q, dq))`` with the Newton-Euler
-        recursion differentiated over ``2n`` directions
-        (:func:`artmuscle.model.chain.forward_dynamics_linearisation`) instead of ``8n``
-        through the mass matrix and its solve (7-DoF, 100 states: 72 -> 15 ms, same run).
+        derivatives in closed form (:func:`artmuscle.model.chain.forward_dynamics_linearisation`)
+        instead of forward mode over ``8n`` directions through the mass matrix and its solve.
         Used by the iLQR linearisation (:class:`artmuscle.ocp.RK4Discretisation`).
         """
         del t

@@ -27,7 +27,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike
 
 from artmuscle.arrays import float_array
-from artmuscle.model import chain_planar
+from artmuscle.model import chain_planar, chain_spatial
 
 
 def solve_spd(m: Array, b: Array) -> Array:
@@ -309,13 +309,15 @@ def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array,
 UNROLLED_SOLVE_MAX_N = 8
 
 
-def _mass_matrix_and_bias(chain: Chain, q: Array, dq: Array) -> tuple[Array, Array]:
-    """``(M(q), C(q, dq) dq + G(q))`` from one forward kinematics (planar or 3D)."""
+def _mass_matrix_and_bias(chain: Chain, q: Array, dq: Array, f: Frames | None = None
+                          ) -> tuple[Array, Array]:
+    """``(M(q), C(q, dq) dq + G(q))`` from one forward kinematics (planar or 3D; ``f``: the
+    3D chain's :func:`frames` of ``q`` when already known)."""
     if chain.plane is not None:
         pf = chain_planar.planar_frames(chain, q)
         bias = chain_planar.inverse_dynamics(chain, pf, dq, jnp.zeros_like(dq), gravity=True)
         return chain_planar.mass_matrix(chain, pf), bias
-    f = frames(chain, q)
+    f = frames(chain, q) if f is None else f
     bias = _inverse_dynamics(chain, f, dq, jnp.zeros_like(dq), gravity=True)
     return _mass_matrix(chain, f), bias
 
@@ -332,9 +334,11 @@ class ForwardDynamicsLinearisation(eqx.Module):
     With ``ID(q, dq, ddq) = M ddq + C dq + G`` (:func:`inverse_dynamics`) and
     ``ddq = M^-1 (tau - C dq - G)``, differentiating ``ID(q, dq, ddq(q, dq)) = tau`` gives
     ``d ddq = M^-1 (d tau - dID/dq dq' - dID/d(dq) d(dq)')`` with ``ddq`` held
-    (Carpentier & Mansard 2018, "Analytical derivatives of rigid body dynamics"): forward
-    mode over the ``2n`` inputs of the Newton-Euler recursion instead of through the mass
-    matrix, its factorisation and the solve.
+    (Carpentier & Mansard 2018, "Analytical derivatives of rigid body dynamics"), not
+    through the mass matrix, its factorisation and the solve. ``dID/d(q, dq)``: in closed
+    form for 3D chains (:mod:`artmuscle.model.chain_spatial`; 7-DoF arm, 400 states: 2.5-3.4
+    against 12-14 ms by forward mode over the ``2n`` inputs of the recursion), forward mode
+    through the planar recursion.
 
     Attributes:
         ddq: ``(n,)`` joint accelerations, rad/s^2.
@@ -363,12 +367,16 @@ def forward_dynamics_linearisation(chain: Chain, q: Array, dq: Array, tau: Array
     """:func:`forward_dynamics` (all joints moving) and the parts of its Jacobian
     (:class:`ForwardDynamicsLinearisation`), ``q, dq, tau`` ``(n,)``."""
     n = chain.n
-    m, bias = _mass_matrix_and_bias(chain, q, dq)
+    f = None if chain.plane is not None else frames(chain, q)
+    m, bias = _mass_matrix_and_bias(chain, q, dq, f)
     m_inv = _solve_mass(m, jnp.eye(n, dtype=m.dtype))
     m_inv = 0.5 * (m_inv + m_inv.T)
     ddq = m_inv @ (tau - bias)
-    did_dq, did_ddq = jax.jacfwd(lambda qq, vv: inverse_dynamics(chain, qq, vv, ddq),
-                                 argnums=(0, 1))(q, dq)
+    if f is None:  # planar: forward mode through its (cheap) recursion
+        did_dq, did_ddq = jax.jacfwd(lambda qq, vv: inverse_dynamics(chain, qq, vv, ddq),
+                                     argnums=(0, 1))(q, dq)
+    else:
+        _, did_dq, did_ddq = chain_spatial.inverse_dynamics_derivatives(chain, f, dq, ddq)
     return ForwardDynamicsLinearisation(ddq=ddq, m_inv=m_inv, did_dq=did_dq, did_ddq=did_ddq)
 
 
