@@ -121,25 +121,72 @@ class _Bodies:
         return _plus(spin, _cross(com, momentum)), momentum  # type: ignore[arg-type]
 
 
+class _Motion:
+    """What the torques of a state ``(q, dq)`` are built from: joint axes and body motions
+    (components ``(n,)`` per joint, ``(L,)`` per body), the bodies' inertias and momenta, and
+    the masks over (body, joint) pairs."""
+
+    def __init__(self, chain: Chain, f: Frames, dq: Array):
+        n = chain.n
+        z = _vec(f.axes)
+        self.n, self.dq, self.gravity = n, dq, _vec(chain.gravity_m_s2)
+        self.axis: Spatial = (z, _cross(_vec(f.origins), z))
+        self.v = _map(lambda c: jnp.cumsum(c * dq), self.axis)
+        self.axis_rate = motion_cross(self.v, self.axis)
+        self.bodies = _Bodies(chain, f)
+        self.link_of = np.minimum(np.arange(n + 1), n - 1)  # the load rides on the last link
+        self.vb = self.per_body(self.v)
+        self.h = self.bodies.apply(self.vb)
+        self.moved = jnp.asarray(np.arange(n)[None, :] <= self.link_of[:, None], dq.dtype)
+        self.axis_per_body = _map(lambda c: jnp.broadcast_to(c[None, :], (n + 1, n)),
+                                  self.axis)
+        self.inertia_axis = self.bodies.apply(self.axis_per_body, True)  # [l, j] = I_l S_j
+
+    def per_body(self, x: Spatial) -> Spatial:
+        """Joint quantities ``(n,)`` at the bodies ``(L,)`` they move with."""
+        return _map(lambda c: c[self.link_of], x)
+
+    def subtree(self, x: Spatial, by_dot: bool = False) -> Spatial:
+        """``sum_{l >= i}`` over the bodies of ``(L,)`` or ``(L, n)`` quantities: a reversed
+        cumulative sum, or (``by_dot``) a product with a triangular matrix, twice as quick
+        vmapped over many states but a ``dot``, which splits an XLA:CPU loop compiled whole
+        (a 7-DoF rollout: 1.3 against 5.8 ms)."""
+        if by_dot:
+            upper = np.arange(self.n + 1)[None, :] >= np.arange(self.n)[:, None]
+            return _map(lambda c: jnp.tensordot(jnp.asarray(upper, c.dtype), c, axes=1), x)
+        return _map(lambda c: jnp.cumsum(c[::-1], axis=0)[::-1][:self.n], x)
+
+    def accelerations(self, ddq: Array) -> Spatial:
+        """``a_i`` ``(n,)``: with the base's ``-g``."""
+        a = _map(lambda c: jnp.cumsum(c), _map(lambda s, r: s * ddq + r * self.dq, self.axis,
+                                               self.axis_rate))
+        return a[0], tuple(c - g for c, g in zip(a[1], self.gravity, strict=True))
+
+    def body_forces(self, a: Spatial) -> Spatial:
+        """``f_l = I_l a_l + v_l x* h_l`` ``(L,)``."""
+        return _map(jnp.add, self.bodies.apply(self.per_body(a)), force_cross(self.vb, self.h))
+
+
+def mass_matrix_and_bias(chain: Chain, f: Frames, dq: Array) -> tuple[Array, Array]:
+    """``(M, C dq + G)``: ``(n, n)`` kg m^2, ``(n,)`` N m, with
+    ``M[i, j] = S_i . sum_{l >= i, l moved by j} I_l S_j`` (composite inertias)."""
+    m = _Motion(chain, f, dq)
+    bias = _pair(m.axis, m.subtree(m.body_forces(m.accelerations(jnp.zeros_like(dq)))))
+    s_i = _map(lambda c: c[:, None], m.axis)
+    mass = _pair(s_i, m.subtree(_map(lambda c: c * m.moved, m.inertia_axis)))
+    return 0.5 * (mass + mass.T), bias
+
+
 def inverse_dynamics_derivatives(chain: Chain, f: Frames, dq: Array, ddq: Array
                                  ) -> tuple[Array, Array, Array]:
     """``(tau, dtau/dq, dtau/d(dq))`` of the Newton-Euler torques with gravity:
     ``(n,)`` N m, ``(n, n)`` N m/rad, ``(n, n)`` N m s/rad (see the module docstring)."""
-    n = chain.n
-    z = _vec(f.axes)
-    axis: Spatial = (z, _cross(_vec(f.origins), z))  # components (n,)
-    v = _map(lambda c: jnp.cumsum(c * dq), axis)
-    a = _map(lambda c: jnp.cumsum(c), _map(lambda s, r: s * ddq + r * dq, axis,
-                                           motion_cross(v, axis)))
-    a = a[0], tuple(c - g for c, g in zip(a[1], _vec(chain.gravity_m_s2), strict=True))
-    bodies = _Bodies(chain, f)
-    link_of = np.minimum(np.arange(n + 1), n - 1)  # the load rides on the last link
-    vb, ab = _map(lambda c: c[link_of], v), _map(lambda c: c[link_of], a)  # (L,)
-    moved = jnp.asarray(np.arange(n)[None, :] <= link_of[:, None], dq.dtype)  # (L, n)
-    upper = jnp.asarray(np.arange(n + 1)[None, :] >= np.arange(n)[:, None], dq.dtype)
-
-    def subtree(x: Spatial) -> Spatial:  # sum over the bodies l >= i, of (L,) or (L, n)
-        return _map(lambda c: jnp.tensordot(upper, c, axes=1), x)
+    m = _Motion(chain, f, dq)
+    n, axis, v, bodies = m.n, m.axis, m.v, m.bodies
+    a = m.accelerations(ddq)
+    fb = m.body_forces(a)
+    total = m.subtree(fb)
+    tau = _pair(axis, total)
 
     def of_joint(x: Spatial) -> Spatial:
         return _map(lambda c: c[None, :], x)
@@ -147,28 +194,23 @@ def inverse_dynamics_derivatives(chain: Chain, f: Frames, dq: Array, ddq: Array
     def of_body(x: Spatial) -> Spatial:
         return _map(lambda c: c[:, None], x)
 
-    h = bodies.apply(vb)
-    fb = _map(jnp.add, bodies.apply(ab), force_cross(vb, h))
-    total = subtree(fb)
-    tau = _pair(axis, total)
-
     # along q_j, pairs (l, j): the rigid turn of f_l less what the inboard motion takes back
-    s_j, v_j, a_j, v_l, h_l = of_joint(axis), of_joint(v), of_joint(a), of_body(vb), of_body(h)
+    s_j, v_j, a_j, v_l, h_l = of_joint(axis), of_joint(v), of_joint(a), of_body(m.vb), of_body(
+        m.h)
     turned_v = of_joint(motion_cross(axis, v))  # S_j x v_j
     dv = _map(lambda c: -jnp.broadcast_to(c, (n + 1, n)), turned_v)
     da = _map(lambda x, y: -x - y, motion_cross(s_j, a_j),
               motion_cross(turned_v, _map(jnp.subtract, v_l, v_j)))
     df = _map(lambda *c: sum(c), force_cross(s_j, of_body(fb)), bodies.apply(da, True),
               force_cross(dv, h_l), force_cross(v_l, bodies.apply(dv, True)))
-    s_i = _map(lambda c: c[:, None], axis)
-    lower = jnp.asarray(np.tri(n), dq.dtype)  # [i, j] = 1 when j <= i
+    s_i = of_body(axis)
+    lower = jnp.asarray(np.tri(n), ddq.dtype)  # [i, j] = 1 when j <= i
     dtau_dq = (lower * _pair(motion_cross(s_j, s_i), of_body(total))  # dS_i/dq_j . F_i
-               + _pair(s_i, subtree(_map(lambda c: c * moved, df))))
+               + _pair(s_i, m.subtree(_map(lambda c: c * m.moved, df), True)))
 
     # along dq_j
-    s_b = _map(lambda c: jnp.broadcast_to(c, (n + 1, n)), s_j)
     da_rate = motion_cross(s_j, _map(lambda x, y: x - 2.0 * y, v_l, v_j))
-    df_rate = _map(lambda *c: sum(c), bodies.apply(da_rate, True), force_cross(s_b, h_l),
-                   force_cross(v_l, bodies.apply(s_b, True)))
-    dtau_ddq = _pair(s_i, subtree(_map(lambda c: c * moved, df_rate)))
+    df_rate = _map(lambda *c: sum(c), bodies.apply(da_rate, True),
+                   force_cross(m.axis_per_body, h_l), force_cross(v_l, m.inertia_axis))
+    dtau_ddq = _pair(s_i, m.subtree(_map(lambda c: c * m.moved, df_rate), True))
     return tau, dtau_dq, dtau_ddq
