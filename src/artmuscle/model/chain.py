@@ -7,9 +7,10 @@ frame; joint ``i`` sits at ``joint_offsets_m[i]`` in the frame of link ``i-1`` (
 frame) with inertia tensor ``link_inertia_kg_m2[i]`` about its centre of mass. The end
 effector is at ``ee_offset_m`` in the last link's frame and carries an optional point load.
 
-Equations of motion (thesis 3.24): ``M(q) ddq + C(q, dq) dq + G(q) = tau``. ``M`` is built
-from the link Jacobians, the bias ``C dq + G`` by recursive Newton-Euler (RNEA) in the world
-frame. Shapes: ``q, dq, tau`` are ``(n,)``; ``M`` is ``(n, n)``.
+Equations of motion (thesis 3.24): ``M(q) ddq + C(q, dq) dq + G(q) = tau``. ``M`` (composite
+inertias), the torques (Newton-Euler) and their derivatives in closed form come from one
+world-frame spatial-vector pass, :mod:`artmuscle.model.chain_spatial`. Shapes: ``q, dq, tau``
+are ``(n,)``; ``M`` is ``(n, n)``.
 
 When every joint axis is parallel (the planar 2-DoF thesis arm) ``M`` and the torques come
 from the exact planar recursions of :mod:`artmuscle.model.chain_planar` instead (about 5x fewer
@@ -179,15 +180,18 @@ def ee_velocity(chain: Chain, q: Array, dq: Array) -> Array:
 def mass_matrix(chain: Chain, q: Array) -> Array:
     """Joint-space inertia matrix ``M(q)`` ``(n, n)``, kg m^2 (load at the end effector included).
 
-    ``M = sum_i m_i Jv_i^T Jv_i + Jw_i^T (R_i I_i R_i^T) Jw_i + m_load J_ee^T J_ee``.
+    ``M = sum_i m_i Jv_i^T Jv_i + Jw_i^T (R_i I_i R_i^T) Jw_i + m_load J_ee^T J_ee``, built
+    from composite inertias (:func:`artmuscle.model.chain_spatial.mass_matrix`; planar
+    chains: :mod:`artmuscle.model.chain_planar`).
     """
     if chain.plane is not None:
         return chain_planar.mass_matrix(chain, chain_planar.planar_frames(chain, q))
-    return _mass_matrix(chain, frames(chain, q))
+    return chain_spatial.mass_matrix(chain, frames(chain, q))
 
 
 class _LinkJacobians(eqx.Module):
-    """What :func:`_mass_matrix` is built from (world frame): ``lever[i, k] = z_k x (c_i -
+    """The link Jacobians of :func:`mass_matrix`'s sum, which
+    :func:`mass_matrix_derivatives` differentiates (world frame): ``lever[i, k] = z_k x (c_i -
     o_k)`` ``(n, n, 3)`` (unmasked), ``lower[i, j]`` (1 where joint ``j`` moves link ``i``),
     ``jv = lever * lower``, ``jw`` and ``i_jw`` (the world inertia times ``jw``), all
     ``(link, joint, 3)``, and the load's ``j_ee`` ``(joint, 3)``."""
@@ -213,19 +217,10 @@ def _link_jacobians(chain: Chain, f: Frames) -> _LinkJacobians:
     return _LinkJacobians(lever=lever, lower=lower, jv=jv, jw=jw, i_jw=i_jw, j_ee=j_ee)
 
 
-def _mass_matrix(chain: Chain, f: Frames, lj: _LinkJacobians | None = None) -> Array:
-    lj = _link_jacobians(chain, f) if lj is None else lj
-    # sums of broadcast products, not one dot over two contracted axes (einsum): XLA:CPU
-    # does not compile a loop holding such a dot into one kernel (artmuscle.SMALL_LOOP_BYTES)
-    m = jnp.sum(chain.link_mass_kg[:, None, None, None] * lj.jv[:, :, None, :]
-                * lj.jv[:, None, :, :] + lj.jw[:, :, None, :] * lj.i_jw[:, None, :, :],
-                axis=(0, 3))
-    return m + chain.load_mass_kg * (lj.j_ee @ lj.j_ee.T)
-
-
 def inverse_dynamics(chain: Chain, q: Array, dq: Array, ddq: Array,
                      gravity: bool = True) -> Array:
-    """Joint torques ``M ddq + C dq + G`` by recursive Newton-Euler in the world frame, N m.
+    """Joint torques ``M ddq + C dq + G`` by Newton-Euler in world-frame spatial vectors
+    (:mod:`artmuscle.model.chain_spatial`; planar chains: their planar recursion), N m.
 
     Args:
         q, dq, ddq: ``(n,)`` joint angles (rad), rates (rad/s), accelerations (rad/s^2).
@@ -234,46 +229,7 @@ def inverse_dynamics(chain: Chain, q: Array, dq: Array, ddq: Array,
     if chain.plane is not None:
         return chain_planar.inverse_dynamics(chain, chain_planar.planar_frames(chain, q), dq,
                                              ddq, gravity)
-    return _inverse_dynamics(chain, frames(chain, q), dq, ddq, gravity)
-
-
-def _inverse_dynamics(chain: Chain, f: Frames, dq: Array, ddq: Array, gravity: bool) -> Array:
-    n = chain.n
-    g = chain.gravity_m_s2 if gravity else jnp.zeros(3)
-    omega = jnp.zeros(3)
-    alpha = jnp.zeros(3)
-    acc_origin = -g  # acceleration of the current joint origin (gravity as base acceleration)
-    prev_origin = jnp.zeros(3)
-    acc_com, omegas, alphas = [], [], []
-    for i in range(n):
-        r = f.origins[i] - prev_origin
-        acc_origin = acc_origin + jnp.cross(alpha, r) + jnp.cross(omega, jnp.cross(omega, r))
-        z = f.axes[i]
-        alpha = alpha + z * ddq[i] + jnp.cross(omega, z * dq[i])
-        omega = omega + z * dq[i]
-        rc = f.coms[i] - f.origins[i]
-        acc_com.append(acc_origin + jnp.cross(alpha, rc) + jnp.cross(omega, jnp.cross(omega, rc)))
-        omegas.append(omega)
-        alphas.append(alpha)
-        prev_origin = f.origins[i]
-    # End-effector point load, rigidly attached to the last link.
-    re = f.ee - f.origins[n - 1]
-    acc_ee = acc_origin + jnp.cross(alpha, re) + jnp.cross(omega, jnp.cross(omega, re))
-    force = chain.load_mass_kg * acc_ee  # force the link exerts on the load
-    moment = jnp.cross(re, force)  # about the last joint origin
-    taus = [None] * n
-    for i in reversed(range(n)):
-        inertia = f.rotations[i] @ chain.link_inertia_kg_m2[i] @ f.rotations[i].T
-        fi = chain.link_mass_kg[i] * acc_com[i]
-        ni = inertia @ alphas[i] + jnp.cross(omegas[i], inertia @ omegas[i])
-        rc = f.coms[i] - f.origins[i]
-        if i < n - 1:
-            # shift the child's wrench from its origin to this joint's origin
-            moment = moment + jnp.cross(f.origins[i + 1] - f.origins[i], force)
-        force = force + fi
-        moment = moment + ni + jnp.cross(rc, fi)
-        taus[i] = jnp.sum(f.axes[i] * moment)
-    return jnp.stack(taus)
+    return chain_spatial.inverse_dynamics(chain, frames(chain, q), dq, ddq, gravity)
 
 
 def bias_forces(chain: Chain, q: Array, dq: Array) -> Array:
@@ -380,7 +336,7 @@ def forward_dynamics_linearisation(chain: Chain, q: Array, dq: Array, tau: Array
 def mechanical_energy(chain: Chain, q: Array, dq: Array) -> Array:
     """Kinetic plus gravitational potential energy of the chain and load, J."""
     f = frames(chain, q)
-    kinetic = 0.5 * dq @ _mass_matrix(chain, f) @ dq
+    kinetic = 0.5 * dq @ chain_spatial.mass_matrix(chain, f) @ dq
     potential = -jnp.sum(chain.link_mass_kg * (f.coms @ chain.gravity_m_s2))
     potential = potential - chain.load_mass_kg * jnp.sum(f.ee * chain.gravity_m_s2)
     return kinetic + potential
@@ -422,7 +378,7 @@ def mass_matrix_derivatives(chain: Chain, q: Array) -> tuple[Array, Array]:
         return jax.vmap(lambda e: jax.jvp(lambda q_: mass_matrix(chain, q_), (q,), (e,)),
                         out_axes=(None, 0))(eye)
     f = frames(chain, q)
-    lj = _link_jacobians(chain, f)  # the mass matrix's own parts
+    lj = _link_jacobians(chain, f)
     n = chain.n
     idx = np.arange(n)
     before = (idx[None, :] < idx[:, None]).astype(float)  # [j, k]: k < j
@@ -448,7 +404,7 @@ def mass_matrix_derivatives(chain: Chain, q: Array) -> tuple[Array, Array]:
              + after[:, :, None] * jnp.cross(z[:, None, :], j_ee[None, :, :]))  # (j, k, 3)
     half = half + chain.load_mass_kg * jnp.einsum("akc,bc->abk", dj_ee, j_ee)
     dm = half + jnp.swapaxes(half, 0, 1) + d_inertia
-    return _mass_matrix(chain, f, lj), jnp.moveaxis(dm, 2, 0)
+    return chain_spatial.mass_matrix(chain, f), jnp.moveaxis(dm, 2, 0)
 
 
 def implicit_damping_flow_linearised(m: Array, dm_dq: Array, damping: Array, dq: Array,

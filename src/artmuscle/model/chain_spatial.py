@@ -28,6 +28,7 @@ Shapes: ``dq, ddq, tau`` ``(n,)``; the Jacobians ``(n, n)``, ``[i, j] = dtau_i/d
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Protocol
 
@@ -122,25 +123,39 @@ class _Bodies:
 
 
 class _Motion:
-    """What the torques of a state ``(q, dq)`` are built from: joint axes and body motions
-    (components ``(n,)`` per joint, ``(L,)`` per body), the bodies' inertias and momenta, and
-    the masks over (body, joint) pairs."""
+    """What the torques of a state ``(q, dq)`` are built from: joint axes (components
+    ``(n,)``), the bodies' inertias, the masks over (body, joint) pairs, and (from ``dq``,
+    when first asked for) the body motions and momenta."""
 
-    def __init__(self, chain: Chain, f: Frames, dq: Array):
+    def __init__(self, chain: Chain, f: Frames, dq: Array | None = None):
         n = chain.n
         z = _vec(f.axes)
         self.n, self.dq, self.gravity = n, dq, _vec(chain.gravity_m_s2)
         self.axis: Spatial = (z, _cross(_vec(f.origins), z))
-        self.v = _map(lambda c: jnp.cumsum(c * dq), self.axis)
-        self.axis_rate = motion_cross(self.v, self.axis)
         self.bodies = _Bodies(chain, f)
         self.link_of = np.minimum(np.arange(n + 1), n - 1)  # the load rides on the last link
-        self.vb = self.per_body(self.v)
-        self.h = self.bodies.apply(self.vb)
-        self.moved = jnp.asarray(np.arange(n)[None, :] <= self.link_of[:, None], dq.dtype)
+        self.moved = jnp.asarray(np.arange(n)[None, :] <= self.link_of[:, None], z[0].dtype)
         self.axis_per_body = _map(lambda c: jnp.broadcast_to(c[None, :], (n + 1, n)),
                                   self.axis)
-        self.inertia_axis = self.bodies.apply(self.axis_per_body, True)  # [l, j] = I_l S_j
+
+    @functools.cached_property
+    def inertia_axis(self) -> Spatial:
+        """``[l, j] = I_l S_j`` ``(L, n)``."""
+        return self.bodies.apply(self.axis_per_body, True)
+
+    @functools.cached_property
+    def v(self) -> Spatial:
+        """Joint ``i``'s body velocity ``sum_{l <= i} S_l dq_l`` ``(n,)``."""
+        return _map(lambda c: jnp.cumsum(c * self.dq), self.axis)
+
+    @functools.cached_property
+    def vb(self) -> Spatial:
+        return self.per_body(self.v)
+
+    @functools.cached_property
+    def h(self) -> Spatial:
+        """The bodies' momenta ``I_l v_l`` ``(L,)``."""
+        return self.bodies.apply(self.vb)
 
     def per_body(self, x: Spatial) -> Spatial:
         """Joint quantities ``(n,)`` at the bodies ``(L,)`` they move with."""
@@ -156,25 +171,44 @@ class _Motion:
             return _map(lambda c: jnp.tensordot(jnp.asarray(upper, c.dtype), c, axes=1), x)
         return _map(lambda c: jnp.cumsum(c[::-1], axis=0)[::-1][:self.n], x)
 
-    def accelerations(self, ddq: Array) -> Spatial:
-        """``a_i`` ``(n,)``: with the base's ``-g``."""
+    def accelerations(self, ddq: Array, gravity: bool = True) -> Spatial:
+        """``a_i`` ``(n,)``: with the base's ``-g`` (``gravity``)."""
         a = _map(lambda c: jnp.cumsum(c), _map(lambda s, r: s * ddq + r * self.dq, self.axis,
-                                               self.axis_rate))
+                                               motion_cross(self.v, self.axis)))
+        if not gravity:
+            return a
         return a[0], tuple(c - g for c, g in zip(a[1], self.gravity, strict=True))
 
     def body_forces(self, a: Spatial) -> Spatial:
         """``f_l = I_l a_l + v_l x* h_l`` ``(L,)``."""
         return _map(jnp.add, self.bodies.apply(self.per_body(a)), force_cross(self.vb, self.h))
 
+    def torques(self, ddq: Array, gravity: bool = True) -> Array:
+        """``tau_i = S_i . sum_{l >= i} f_l`` ``(n,)``."""
+        return _pair(self.axis, self.subtree(self.body_forces(self.accelerations(ddq, gravity))))
+
+    def mass_matrix(self) -> Array:
+        """``M[i, j] = S_i . sum_{l >= i, l moved by j} I_l S_j`` (composite inertias)."""
+        s_i = _map(lambda c: c[:, None], self.axis)
+        mass = _pair(s_i, self.subtree(_map(lambda c: c * self.moved, self.inertia_axis)))
+        return 0.5 * (mass + mass.T)
+
+
+def inverse_dynamics(chain: Chain, f: Frames, dq: Array, ddq: Array, gravity: bool = True
+                     ) -> Array:
+    """Joint torques ``M ddq + C dq (+ G)`` ``(n,)``, N m."""
+    return _Motion(chain, f, dq).torques(ddq, gravity)
+
+
+def mass_matrix(chain: Chain, f: Frames) -> Array:
+    """``M(q)`` ``(n, n)``, kg m^2 (the load included)."""
+    return _Motion(chain, f).mass_matrix()
+
 
 def mass_matrix_and_bias(chain: Chain, f: Frames, dq: Array) -> tuple[Array, Array]:
-    """``(M, C dq + G)``: ``(n, n)`` kg m^2, ``(n,)`` N m, with
-    ``M[i, j] = S_i . sum_{l >= i, l moved by j} I_l S_j`` (composite inertias)."""
+    """``(M, C dq + G)``: ``(n, n)`` kg m^2, ``(n,)`` N m, from one pass."""
     m = _Motion(chain, f, dq)
-    bias = _pair(m.axis, m.subtree(m.body_forces(m.accelerations(jnp.zeros_like(dq)))))
-    s_i = _map(lambda c: c[:, None], m.axis)
-    mass = _pair(s_i, m.subtree(_map(lambda c: c * m.moved, m.inertia_axis)))
-    return 0.5 * (mass + mass.T), bias
+    return m.mass_matrix(), m.torques(jnp.zeros_like(dq))
 
 
 def inverse_dynamics_derivatives(chain: Chain, f: Frames, dq: Array, ddq: Array
@@ -184,7 +218,7 @@ def inverse_dynamics_derivatives(chain: Chain, f: Frames, dq: Array, ddq: Array
     m = _Motion(chain, f, dq)
     n, axis, v, bodies = m.n, m.axis, m.v, m.bodies
     a = m.accelerations(ddq)
-    fb = m.body_forces(a)
+    fb = m.body_forces(a)  # (the torques of :meth:`_Motion.torques`, kept for the derivatives)
     total = m.subtree(fb)
     tau = _pair(axis, total)
 
