@@ -265,13 +265,15 @@ def forward_dynamics(chain: Chain, q: Array, dq: Array, tau: Array,
 UNROLLED_SOLVE_MAX_N = 8
 
 
-def _mass_matrix_and_bias(chain: Chain, q: Array, dq: Array) -> tuple[Array, Array]:
-    """``(M(q), C(q, dq) dq + G(q))`` from one forward kinematics (planar or 3D)."""
+def _mass_matrix_and_bias(chain: Chain, q: Array, dq: Array, f: Frames | None = None
+                          ) -> tuple[Array, Array]:
+    """``(M(q), C(q, dq) dq + G(q))`` from one forward kinematics (planar or 3D; ``f``: a 3D
+    chain's :func:`frames` of ``q``, when already computed)."""
     if chain.plane is not None:
         pf = chain_planar.planar_frames(chain, q)
         bias = chain_planar.inverse_dynamics(chain, pf, dq, jnp.zeros_like(dq), gravity=True)
         return chain_planar.mass_matrix(chain, pf), bias
-    return chain_spatial.mass_matrix_and_bias(chain, frames(chain, q), dq)
+    return chain_spatial.mass_matrix_and_bias(chain, frames(chain, q) if f is None else f, dq)
 
 
 def _solve_mass(m: Array, b: Array) -> Array:
@@ -320,8 +322,7 @@ def forward_dynamics_linearisation(chain: Chain, q: Array, dq: Array, tau: Array
     (:class:`ForwardDynamicsLinearisation`), ``q, dq, tau`` ``(n,)``."""
     n = chain.n
     f = None if chain.plane is not None else frames(chain, q)
-    m, bias = (_mass_matrix_and_bias(chain, q, dq) if f is None
-               else chain_spatial.mass_matrix_and_bias(chain, f, dq))
+    m, bias = _mass_matrix_and_bias(chain, q, dq, f)
     m_inv = _solve_mass(m, jnp.eye(n, dtype=m.dtype))
     m_inv = 0.5 * (m_inv + m_inv.T)
     ddq = m_inv @ (tau - bias)

@@ -135,8 +135,11 @@ class _Motion:
         self.bodies = _Bodies(chain, f)
         self.link_of = np.minimum(np.arange(n + 1), n - 1)  # the load rides on the last link
         self.moved = jnp.asarray(np.arange(n)[None, :] <= self.link_of[:, None], z[0].dtype)
-        self.axis_per_body = _map(lambda c: jnp.broadcast_to(c[None, :], (n + 1, n)),
-                                  self.axis)
+
+    @functools.cached_property
+    def axis_per_body(self) -> Spatial:
+        """``[l, j] = S_j`` ``(L, n)``."""
+        return _map(lambda c: jnp.broadcast_to(c[None, :], (self.n + 1, self.n)), self.axis)
 
     @functools.cached_property
     def inertia_axis(self) -> Spatial:
@@ -183,9 +186,15 @@ class _Motion:
         """``f_l = I_l a_l + v_l x* h_l`` ``(L,)``."""
         return _map(jnp.add, self.bodies.apply(self.per_body(a)), force_cross(self.vb, self.h))
 
+    def forces(self, ddq: Array, gravity: bool = True) -> tuple[Spatial, Spatial, Spatial]:
+        """``(a_i, f_l, F_i = sum_{l >= i} f_l)``: ``(n,)``, ``(L,)``, ``(n,)``."""
+        a = self.accelerations(ddq, gravity)
+        fb = self.body_forces(a)
+        return a, fb, self.subtree(fb)
+
     def torques(self, ddq: Array, gravity: bool = True) -> Array:
-        """``tau_i = S_i . sum_{l >= i} f_l`` ``(n,)``."""
-        return _pair(self.axis, self.subtree(self.body_forces(self.accelerations(ddq, gravity))))
+        """``tau_i = S_i . F_i`` ``(n,)``."""
+        return _pair(self.axis, self.forces(ddq, gravity)[2])
 
     def mass_matrix(self) -> Array:
         """``M[i, j] = S_i . sum_{l >= i, l moved by j} I_l S_j`` (composite inertias)."""
@@ -217,9 +226,7 @@ def inverse_dynamics_derivatives(chain: Chain, f: Frames, dq: Array, ddq: Array
     ``(n,)`` N m, ``(n, n)`` N m/rad, ``(n, n)`` N m s/rad (see the module docstring)."""
     m = _Motion(chain, f, dq)
     n, axis, v, bodies = m.n, m.axis, m.v, m.bodies
-    a = m.accelerations(ddq)
-    fb = m.body_forces(a)  # (the torques of :meth:`_Motion.torques`, kept for the derivatives)
-    total = m.subtree(fb)
+    a, fb, total = m.forces(ddq)
     tau = _pair(axis, total)
 
     def of_joint(x: Spatial) -> Spatial:
