@@ -10,8 +10,12 @@ import pytest
 
 from artmuscle.config import load_robot
 from artmuscle.control import mpc
-from artmuscle.control.disturbance import DisturbanceEstimator, TorqueBiased, bias_compensation
-from artmuscle.model.arm import rk4, static_equilibrium
+from artmuscle.control.disturbance import (
+    DisturbanceEstimator,
+    bias_compensation,
+    with_torque_bias,
+)
+from artmuscle.model.arm import Arm, rk4, static_equilibrium
 from artmuscle.ocp import ilqr
 from artmuscle.robustness.montecarlo import task_metric
 from artmuscle.simulate import Plant, simulate
@@ -23,7 +27,7 @@ BIAS_NM = (0.3, -0.2)  # the constant model error of the closed-loop tests
 class BiasedPlant(Plant):
     """The model with a constant joint torque bias (and its own valves): exact state."""
 
-    model: TorqueBiased
+    model: Arm
     substeps: int = eqx.field(static=True, default=5)
 
     def step(self, xp, u, t_s, dt_s):
@@ -33,24 +37,24 @@ class BiasedPlant(Plant):
         return xp
 
     def limit(self, u):
-        return jnp.clip(u, *self.model.arm.pressure_bounds_pa)
+        return jnp.clip(u, *self.model.pressure_bounds_pa)
 
 
 def test_torque_biased_jacobians_match_forward_mode():
     from artmuscle.model.chain import mass_matrix
 
     arm = load_robot("thesis_arm_2dof")
-    model = TorqueBiased(arm, jnp.asarray(BIAS_NM))
+    model = with_torque_bias(arm, BIAS_NM)
     x = arm.make_state([0.3, 0.8], [0.5, -0.2], [2e5, 1.5e5, 3e5, 1e5])
     u = jnp.asarray([2.5e5, 1e5, 2e5, 2e5])
 
     @eqx.filter_jit  # one program (eagerly, every primitive of the model compiles on its own)
-    def everything(model, x, u):
+    def everything(model, arm, x, u):
         jx, ju = jax.jacfwd(lambda xx, uu: model.dynamics(0.0, xx, uu), argnums=(0, 1))(x, u)
         return (model.dynamics_and_jacobians(0.0, x, u), model.dynamics(0.0, x, u), jx, ju,
-                model.arm.dynamics(0.0, x, u), mass_matrix(model.arm.chain, x[:2]))
+                arm.dynamics(0.0, x, u), mass_matrix(arm.chain, x[:2]))
 
-    (f, fx, fu), f_plain, jx, ju, base, m = everything(model, x, u)
+    (f, fx, fu), f_plain, jx, ju, base, m = everything(model, arm, x, u)
     np.testing.assert_allclose(f, f_plain)
     np.testing.assert_allclose(fx, jx, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(fu, ju, rtol=1e-8, atol=1e-8)
@@ -64,8 +68,7 @@ def test_filter_finds_the_torque_bias_and_the_valves():
     the one filter recovers both."""
     arm = load_robot("thesis_arm_2dof")
     scale = jnp.asarray([0.7, 0.8, 1.2, 1.0])
-    true = TorqueBiased(eqx.tree_at(lambda a: a.valve.flow_scale, arm, scale),
-                        jnp.asarray(BIAS_NM))
+    true = with_torque_bias(eqx.tree_at(lambda a: a.valve.flow_scale, arm, scale), BIAS_NM)
     dt = 0.01
     est = DisturbanceEstimator.for_rate(arm, 1.0 / dt)
     p = jnp.asarray([2.5e5, 2.5e5, 2.0e5, 2.0e5])
@@ -109,7 +112,7 @@ def test_constant_torque_bias_leaves_no_steady_state_error(reach, kind):
     """The reach on a plant with a constant torque bias: offset-free ends on the target
     (the nominal solution's own error), the plain controller does not."""
     task, sol = reach
-    plant = BiasedPlant(TorqueBiased(task.arm, jnp.asarray(BIAS_NM)))
+    plant = BiasedPlant(with_torque_bias(task.arm, BIAS_NM))
     dt = float(task.ocp.dt_s)
     errors = {}
     for offset_free in (False, True):

@@ -14,7 +14,8 @@ The unknowns here are the two the mismatch study shows matter (docs/mpc.md):
       M(q) ddq + C(q, dq) dq + G(q) = T(q, P) - fv dq + tau_d
 
   It takes in what the model's static torques get wrong (parameter errors of the muscles and
-  links, friction, the mean of the braid hysteresis), :class:`TorqueBiased`;
+  links, friction, the mean of the braid hysteresis): the arm's own
+  :attr:`~artmuscle.model.arm.Arm.torque_bias_nm`, set by :func:`with_torque_bias`;
 - the **valve flow factors** ``s`` ``(2n,)`` of eq. 3.3 (``fv_true / fv_model`` per muscle,
   what :mod:`~artmuscle.control.flow_adaptation` estimates on its own).
 
@@ -35,58 +36,23 @@ import jax.numpy as jnp
 from jaxtyping import Array
 
 from artmuscle.errors import check_range
-from artmuscle.model import chain as chain_mod
 from artmuscle.model.arm import Arm, jacobians_and_value, rk4
 
-__all__ = ["DisturbanceEstimator", "DisturbanceState", "TorqueBiased", "bias_compensation"]
+__all__ = ["DisturbanceEstimator", "DisturbanceState", "bias_compensation", "with_torque_bias"]
 
 
-def _arm_of(model: eqx.Module) -> Arm:
-    return model if isinstance(model, Arm) else model.arm
+def with_torque_bias(model: eqx.Module, torque_bias_nm: Array) -> eqx.Module:
+    """``model`` whose joints feel the constant extra torque ``tau_d`` ``(n,)``, N m.
 
-
-def bias_acceleration(arm: Arm, q: Array, torque_bias_nm: Array) -> Array:
-    """``M(q)^-1 tau_d`` ``(n,)``, rad/s^2 (zero on held joints)."""
-    acc = chain_mod.solve_spd(chain_mod.mass_matrix(arm.chain, q), torque_bias_nm) \
-        if arm.n_joints <= 3 else jnp.linalg.solve(chain_mod.mass_matrix(arm.chain, q),
-                                                   torque_bias_nm)
-    moving = arm.moving_joints
-    if moving is None:
-        return acc
-    mask = jnp.zeros(arm.n_joints).at[jnp.asarray(moving)].set(1.0)
-    return acc * mask
-
-
-class TorqueBiased(eqx.Module):
-    """A model whose joints feel a constant extra torque ``tau_d`` (module docstring).
-
-    ``dynamics(t, x, u)`` is the wrapped model's (an :class:`~artmuscle.model.arm.Arm`, in Pa,
-    or a :class:`~artmuscle.tasks.ControlledArm`, in bar) with ``M(q)^-1 tau_d`` added to
-    ``ddq``; ``dynamics_and_jacobians`` adds its ``q``-derivative to the model's own exact
-    Jacobians.
-
-    Attributes:
-        model: the wrapped model. torque_bias_nm: ``(n,)`` the bias, N m.
+    ``model`` is an :class:`~artmuscle.model.arm.Arm` (in Pa) or a model with its arm in
+    ``.arm`` (a :class:`~artmuscle.tasks.ControlledArm`, in bar); the bias is the arm's own
+    :attr:`~artmuscle.model.arm.Arm.torque_bias_nm`, so the dynamics, their exact Jacobians
+    and every integrator see it without a wrapper (module docstring).
     """
+    def where(m):
+        return m.torque_bias_nm if isinstance(m, Arm) else m.arm.torque_bias_nm
 
-    model: eqx.Module
-    torque_bias_nm: Array
-
-    @property
-    def arm(self) -> Arm:
-        return _arm_of(self.model)
-
-    def dynamics(self, t, x: Array, u: Array) -> Array:
-        n = self.arm.n_joints
-        f = self.model.dynamics(t, x, u)
-        return f.at[n:2 * n].add(bias_acceleration(self.arm, x[:n], self.torque_bias_nm))
-
-    def dynamics_and_jacobians(self, t, x: Array, u: Array) -> tuple[Array, Array, Array]:
-        n = self.arm.n_joints
-        f, fx, fu = self.model.dynamics_and_jacobians(t, x, u)
-        (a_q,), a = jacobians_and_value(
-            lambda q: bias_acceleration(self.arm, q, self.torque_bias_nm), x[:n])
-        return f.at[n:2 * n].add(a), fx.at[n:2 * n, :n].add(a_q), fu
+    return eqx.tree_at(where, model, jnp.asarray(torque_bias_nm), is_leaf=lambda v: v is None)
 
 
 def bias_compensation(plant: eqx.Module, q: Array, u: Array, torque_bias_nm: Array,
@@ -238,10 +204,10 @@ class DisturbanceEstimator(eqx.Module):
                                 started=jnp.zeros((), dtype=bool),
                                 updates=jnp.zeros((), dtype=jnp.int32))
 
-    def model(self, torque_bias_nm: Array, scale: Array) -> TorqueBiased:
+    def model(self, torque_bias_nm: Array, scale: Array) -> Arm:
         """The arm with valves ``scale`` and the torque bias (in Pa, for prediction)."""
         arm = eqx.tree_at(lambda a: a.valve.flow_scale, self.arm, scale)
-        return TorqueBiased(arm, torque_bias_nm)
+        return with_torque_bias(arm, torque_bias_nm)
 
     def propagate(self, z: Array, pressure_des_pa: Array) -> Array:
         """``z`` ``(9n,)`` one tick later under a held command ``(2n,)`` Pa."""

@@ -40,8 +40,8 @@ from jaxtyping import Array, ArrayLike
 from artmuscle.control.disturbance import (
     DisturbanceEstimator,
     DisturbanceState,
-    TorqueBiased,
     bias_compensation,
+    with_torque_bias,
 )
 from artmuscle.control.flow_adaptation import FlowAdaptation, FlowAdaptationState
 from artmuscle.control.window import (
@@ -263,7 +263,7 @@ class RecedingHorizonILQR(Controller):
         if offset_free:  # one filter for the torque bias and the valves; plan with both
             estimator = DisturbanceEstimator.for_rate(task.arm, rate_hz, delay_s)
             ocp = eqx.tree_at(lambda o: o.dynamics.step.continuous, ocp,
-                              TorqueBiased(task.plant, jnp.zeros(task.arm.n_joints)))
+                              with_torque_bias(task.plant, jnp.zeros(task.arm.n_joints)))
         return RecedingHorizonILQR(ocp, us_plan, settings, task.plant, total * m, 1.0 / rate_hz,
                                    round(delay_s * rate_hz), adaptation, estimator, m)
 
@@ -306,8 +306,8 @@ class RecedingHorizonILQR(Controller):
             return x, arm, window, valves, dist
         dist = self.estimator.update(dist, x)
         x, bias, scale = dist.split(arm.n_joints)
-        arm = eqx.tree_at(lambda a: a.valve.flow_scale, arm, scale)
-        model = TorqueBiased(ControlledArm(arm, self.plant.input_map), bias)
+        arm = with_torque_bias(eqx.tree_at(lambda a: a.valve.flow_scale, arm, scale), bias)
+        model = ControlledArm(arm, self.plant.input_map)
         # the steady-state target: the plan's controls and pressures shifted to cancel the bias
         u_now = cstate.us[0]
         u_ref, x_ref = _offset_targets(self.plant, x, u_now, jnp.zeros_like(x), bias,
@@ -317,7 +317,7 @@ class RecedingHorizonILQR(Controller):
                        o.running_cost.terms[0].x_shift,
                        o.terminal_cost.terms[0].x_shift),
             window, (model, u_ref - u_now, x_ref, x_ref))
-        return x, TorqueBiased(arm, bias), window, valves, dist
+        return x, arm, window, valves, dist
 
     def __call__(self, t, x, cstate: MPCState):
         # the clock sets the tick: a loop that skipped ticks (late) skips their plan steps

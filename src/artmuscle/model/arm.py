@@ -73,6 +73,10 @@ class Arm(eqx.Module):
             Pa, ordered like the pressures (static; ``None``: every muscle has
             ``pressure_min_pa`` / ``pressure_max_pa``). The author's Case II demo bounds the
             shoulder muscles to [0, 4] bar and the elbow's to [0, 5] bar (MODEL.md section 9).
+        torque_bias_nm: ``(n,)`` a constant extra joint torque ``tau_d``, N m, on the right of
+            eq. 3.24 (``... = T(q, P) - fv dq + tau_d``; ``None``: none). What the
+            offset-free controllers estimate the model gets wrong
+            (:mod:`artmuscle.control.disturbance`); the exact Jacobians include it.
     """
 
     chain: Chain
@@ -86,6 +90,7 @@ class Arm(eqx.Module):
     imperfections: Imperfections | None = None
     muscle_pressure_min_pa: tuple[float, ...] | None = eqx.field(static=True, default=None)
     muscle_pressure_max_pa: tuple[float, ...] | None = eqx.field(static=True, default=None)
+    torque_bias_nm: Array | None = None
 
     # ------------------------------------------------------------------ sizes and layout
     @property
@@ -247,9 +252,13 @@ class Arm(eqx.Module):
         ``braid_z``, if given) less joint friction, through the chain's forward dynamics
         (held joints: zero rate and acceleration, the others on the reduced mass matrix)."""
         dq = self._held_still(dq)
-        tau = (self.muscle_torques(q, pressures_pa, braid_z, dq)
-               - joint_mod.friction_torque(dq, self.joints))
+        tau = self._with_bias(self.muscle_torques(q, pressures_pa, braid_z, dq)
+                              - joint_mod.friction_torque(dq, self.joints))
         return chain_mod.forward_dynamics(self.chain, q, dq, tau, moving=self.moving_joints)
+
+    def _with_bias(self, tau: Array) -> Array:
+        """``tau + tau_d`` ``(n,)`` (:attr:`torque_bias_nm`; ``tau`` itself without one)."""
+        return tau if self.torque_bias_nm is None else tau + self.torque_bias_nm
 
     def _held_still(self, dq: Array) -> Array:
         """``dq`` with the held joints' rates set to 0 (``dq`` itself when none is held)."""
@@ -326,7 +335,7 @@ class Arm(eqx.Module):
         eye_n = jnp.eye(n, dtype=x.dtype)
         dtau = jnp.concatenate([eye_n * d_tau[0], eye_n * d_tau[1],
                                 _interleave(eye_n * d_tau[2], eye_n * d_tau[3])], axis=1)
-        lin = chain_mod.forward_dynamics_linearisation(self.chain, q, dq, tau)
+        lin = chain_mod.forward_dynamics_linearisation(self.chain, q, dq, self._with_bias(tau))
         ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
         # ddP = wn^2 (Pdes - P) - 2 wn dP; wn of muscle m depends on its joint's q alone
         ddp_dq = (2.0 * wn * (pressure_des_pa - p) - 2.0 * dp) * d_wn[0]
