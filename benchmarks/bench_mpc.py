@@ -59,7 +59,7 @@ def bench_robot(robot: str, ticks: int, configs: list[tuple[float, float, float 
 
     from artmuscle.config import load_robot
     from artmuscle.control.mpc import GainScheduledReplay, RecedingHorizonILQR, window_problem
-    from artmuscle.hardware.loop import compile_controller
+    from artmuscle.controller import compile_controller
     from artmuscle.tasks import make_task
 
     roll = eqx.filter_jit(_window_rollout)
@@ -81,7 +81,7 @@ def bench_robot(robot: str, ticks: int, configs: list[tuple[float, float, float 
     def run_loop(ctrl, dt):
         # the hardware loop's own compiled pair (the controller's arrays are constants of
         # the program: no pytree flattening per tick)
-        init, step = compile_controller(ctrl, arm)
+        init, step = compile_controller(ctrl, arm.nx)
         plant_step = eqx.filter_jit(lambda x, u: arm.step(x, u, dt))
         state = {"x": task.ocp.x0, "cs": init(task.ocp.x0)}
 

@@ -289,7 +289,7 @@ def test_hold_holds_the_start_pose_on_the_model(arm, hold) -> None:
 
 def test_the_controller_compiles_once(arm, hold) -> None:
     lc = hold
-    _, step = compile_controller(lc.controller, arm)
+    _, step = compile_controller(lc.controller, arm.nx)
     # the warm-up covers the controller state as init makes it and as a step returns it
     warm = step._cache_size()
     assert warm <= 2

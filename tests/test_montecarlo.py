@@ -82,3 +82,34 @@ def test_bad_sample_count(planned):
     task, plan = planned
     with pytest.raises(InputError, match="--samples"):
         _run(task, plan, 0, samples=0)
+
+
+def test_timed_ticks_compile_nothing(planned):
+    """``time_ticks`` times the hardware loop's compiled pair: the compile and the warm-up
+    (init's state and a step's) happen before the first timed tick, so no timed tick
+    compiles (they once included an 8 s compile in the CLI's ``mean_tick_ms``)."""
+    import jax
+
+    from artmuscle.control.mpc import RecedingHorizonILQR
+    from artmuscle.controller import compile_controller
+
+    task, plan = planned
+    plan = SimpleNamespace(xs=plan.xs, us=plan.us,
+                           K=jnp.zeros((task.ocp.N, task.ocp.nu, task.ocp.nx)))
+    ctrl = RecedingHorizonILQR.from_solution(task, plan, horizon_s=0.1, rate_hz=50.0,
+                                             offset_free=True)
+    compile_controller(ctrl, task.arm.nx)
+    events = []
+
+    def on_duration(event, duration_s, **_):
+        if event.startswith("/jax/core/compile/"):
+            events.append(event)
+
+    ys = np.tile(np.asarray(task.ocp.x0), (6, 1))
+    jax.monitoring.register_event_duration_secs_listener(on_duration)
+    try:
+        timing = mc.time_ticks(ctrl, task.ocp.x0, ys, 0.02)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on_duration)
+    assert events == []
+    assert timing["ticks"] == 6

@@ -46,12 +46,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import equinox as eqx
 import jax
 import numpy as np
 
 from artmuscle.control.reference import Reference
-from artmuscle.controller import Controller
+from artmuscle.controller import Controller, compile_controller
 from artmuscle.errors import InputError, check_range
 from artmuscle.hardware.driver import Calibration, ModuleDriver
 from artmuscle.hardware.feedback import FeedbackTracker
@@ -70,8 +69,6 @@ from artmuscle.io.trajectory import LogStream, is_complete_log, log_columns
 from artmuscle.model.arm import Arm
 from artmuscle.units import PA_PER_BAR
 
-#: The warm-up also runs the controller at this time, s (past any settle or task).
-WARM_UP_LATE_S = 1e3
 #: The largest pressure a command word encodes (65535 = 5 bar), Pa.
 WORD_MAX_PA = float(pressure_from_word(WORD_MAX))
 __all__ = ["LIMIT_ACTIONS", "LimitAction", "LoopConfig", "LoopLog", "LoopReport",
@@ -283,46 +280,6 @@ def restore_scheduling(restore: dict) -> None:
             os.sched_setaffinity(tid, cpus)
 
 
-_COMPILED: dict[int, tuple[Controller, Any, Any]] = {}
-
-
-def compile_controller(controller: Controller, arm: Arm):
-    """``(init, step)`` of ``controller``, each jitted once and already compiled.
-
-    The warm-up runs on a synthetic state of the right shape and dtype, so the first real
-    tick costs one dispatch, not a compilation. The compiled pair is kept for the same
-    controller object, so running it again does not recompile.
-    """
-    hit = _COMPILED.get(id(controller))
-    if hit is not None and hit[0] is controller:
-        init, step = hit[1], hit[2]
-        if step._cache_size() == 0:  # jax.clear_caches() dropped the program
-            _warm_up(init, step, arm)
-        return init, step
-    init = eqx.filter_jit(controller.init)
-    # jax.jit of a closure: the controller's arrays become constants of one compiled
-    # program, so a tick pays one small dispatch (eqx.filter_jit re-flattens the module
-    # on every call, ~4x slower per tick here).
-    step = jax.jit(lambda t, x, cs: controller(t, x, cs))
-    _warm_up(init, step, arm)
-    if len(_COMPILED) >= 8:
-        _COMPILED.pop(next(iter(_COMPILED)))
-    _COMPILED[id(controller)] = (controller, init, step)
-    return init, step
-
-
-def _warm_up(init, step, arm: Arm) -> None:
-    """Compile ``init`` and ``step`` for the controller state as ``init`` makes it and as a
-    step returns it, and run it at ``t = 0`` and late (a controller that branches on time,
-    e.g. a settle before a task, has run both branches once: the first run of a branch
-    costs tens of ms, a watchdog trip in a 5 ms loop)."""
-    x = np.zeros(arm.nx)
-    cs = init(x)
-    for t in (0.0, 0.0, WARM_UP_LATE_S):
-        u, cs = step(np.float64(t), x, cs)
-        jax.block_until_ready(u)
-
-
 def safety_limits(arm: Arm, cfg: LoopConfig) -> SafetyLimits:
     """The :class:`SafetyLimits` of a run: the arm's pressure bounds (within what a command
     word can encode), the joint limits less the margin, the slew per period, the watchdog."""
@@ -484,9 +441,9 @@ def run_loop(driver: ModuleDriver, arm: Arm, controller: Controller,
     gc.collect()
     with fatal_signals_as_interrupt() as signals:
         try:
-            init_fn, step_fn = compile_controller(controller, arm)
+            init_fn, step_fn = compile_controller(controller, arm.nx)
             if fallback is not None:
-                fb_init, fb_step = compile_controller(fallback, arm)
+                fb_init, fb_step = compile_controller(fallback, arm.nx)
                 run.fallback = (fb_step, fb_init(np.zeros(arm.nx)))
             first = driver.initialise(cfg.init_timeout_s)  # raises: refuse to start
             run.fb = FeedbackTracker(first, cfg.calibration or Calibration.default(n),

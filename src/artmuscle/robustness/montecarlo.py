@@ -34,7 +34,7 @@ from jaxtyping import Array
 from artmuscle import __version__
 from artmuscle.control.disturbance import DisturbanceState
 from artmuscle.control.mpc import make_controller
-from artmuscle.controller import Controller
+from artmuscle.controller import Controller, compile_controller
 from artmuscle.errors import SolverError, check_range
 from artmuscle.ocp import Solution
 from artmuscle.parallel import NpzStore, digest, run_jobs
@@ -255,19 +255,20 @@ def time_ticks(controller: Controller, x0: Array, ys: np.ndarray, dt_s: float,
                max_ticks: int | None = None) -> dict[str, float]:
     """Wall time of single controller calls, ms, fed the recorded measurements ``ys (N, nx)``.
 
-    One jitted call per tick, as :mod:`artmuscle.hardware.loop` does; the first (compiling)
-    call is excluded. Returns ``{"mean_tick_ms", "p99_tick_ms", "max_tick_ms", "ticks"}``.
+    The hardware loop's own compiled pair (:func:`~artmuscle.controller.compile_controller`:
+    compiled and warmed up before the first tick, one dispatch per tick), so every tick is
+    timed. Returns ``{"mean_tick_ms", "p99_tick_ms", "max_tick_ms", "ticks"}``.
     """
-    step = eqx.filter_jit(type(controller).__call__)
-    cs = controller.init(x0)
+    init, step = compile_controller(controller, int(x0.shape[-1]))
+    cs = init(np.asarray(x0))
     n = ys.shape[0] if max_ticks is None else min(ys.shape[0], int(max_ticks))
     times = []
     for k in range(n):
         t0 = time.perf_counter()
-        u, cs = step(controller, jnp.asarray(k * dt_s), jnp.asarray(ys[k]), cs)
+        u, cs = step(np.float64(k * dt_s), np.asarray(ys[k]), cs)
         jax.block_until_ready(u)
         times.append(time.perf_counter() - t0)
-    ms = 1e3 * np.asarray(times[1:] if len(times) > 1 else times)
+    ms = 1e3 * np.asarray(times)
     return {"mean_tick_ms": float(ms.mean()), "p99_tick_ms": float(np.percentile(ms, 99)),
             "max_tick_ms": float(ms.max()), "ticks": int(ms.size)}
 
