@@ -251,3 +251,32 @@ def test_a_background_import_is_done_when_the_command_returns(monkeypatch):
     monkeypatch.setattr(_sys, "argv", ["artmuscle", "info"])
     _common.run_command(lambda: _common.import_in_background("colorsys"))
     assert "colorsys" in _sys.modules and _common._BACKGROUND_IMPORTS == []
+
+
+def test_the_preparation_clock_counts_its_own_thread_once(monkeypatch):
+    """``solve``'s compile time: the union of this thread's compile and load spans. A span
+    inside another counts once; the prefetch thread's loads, which overlap the solve, not at
+    all (counting them made a warm CLI solve report 0 ms per iteration)."""
+    import threading
+
+    import jax
+
+    from artmuscle import program_store
+    from artmuscle.program_store import LOAD_EVENT, PreparationClock
+
+    now = [10.0]  # the clock's time: each event "ends" at now
+    monkeypatch.setattr(program_store.time, "perf_counter", lambda: now[0])
+
+    def event(name, duration_s, at):
+        now[0] = at
+        jax.monitoring.record_event_duration_secs(name, duration_s)
+
+    with PreparationClock() as clock:
+        event("/jax/core/compile/backend_compile_duration", 0.05, at=10.05)  # [10.0, 10.05]
+        event(LOAD_EVENT, 0.1, at=10.1)  # [10.0, 10.1], the compile inside it
+        event(LOAD_EVENT, 0.2, at=11.0)  # [10.8, 11.0]
+        other = threading.Thread(target=event, args=(LOAD_EVENT, 5.0, 11.0))
+        other.start()
+        other.join()
+        event("/some/other/event", 7.0, at=12.0)
+    np.testing.assert_allclose(clock.total_s, 0.3)

@@ -35,6 +35,7 @@ import hashlib
 import os
 import re
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from functools import cache
@@ -43,8 +44,8 @@ from typing import Any
 
 import jax
 
-__all__ = ["StoredProgram", "prefetch_programs", "program_dir", "remember_programs",
-           "stop_prefetch"]
+__all__ = ["LOAD_EVENT", "PreparationClock", "StoredProgram", "prefetch_programs", "program_dir",
+           "remember_programs", "stop_prefetch"]
 
 #: Suffix of the stored files; ``<dir>/<name>-<key>.jaxexport``.
 SUFFIX = ".jaxexport"
@@ -96,6 +97,47 @@ def _runtime_key() -> str:
 def _aval(leaf: Any) -> jax.ShapeDtypeStruct:
     return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype,
                                 weak_type=bool(getattr(leaf, "weak_type", False)))
+
+
+#: The duration event of a program's load or store by :class:`StoredProgram` (``jax.monitoring``).
+LOAD_EVENT = "/artmuscle/program_store/load_duration"
+
+
+class PreparationClock:
+    """The wall time the entering thread spends preparing programs during a ``with`` block,
+    s (:attr:`total_s`): the union of the spans of JAX's compile events (tracing, lowering,
+    the backend, the persistent cache) and of :data:`LOAD_EVENT`, on that thread only.
+
+    Other threads' events are not its time: the prefetch thread's loads overlap the work of
+    the block, and counting them made a solve's own time read 0.
+    """
+
+    def __init__(self) -> None:
+        self._thread = threading.get_ident()
+        self._spans: list[tuple[float, float]] = []
+
+    def __call__(self, event: str, duration_s: float, **_: Any) -> None:
+        if threading.get_ident() == self._thread and (
+                event.startswith("/jax/core/compile/") or event == LOAD_EVENT):
+            end = time.perf_counter()  # JAX reports a duration as it ends
+            self._spans.append((end - duration_s, end))
+
+    @property
+    def total_s(self) -> float:
+        total, reach = 0.0, -float("inf")
+        for start, end in sorted(self._spans):
+            if end > reach:
+                total += end - max(start, reach)
+                reach = end
+        return total
+
+    def __enter__(self) -> PreparationClock:
+        self._thread = threading.get_ident()
+        jax.monitoring.register_event_duration_secs_listener(self)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        jax.monitoring.unregister_event_duration_listener(self)
 
 
 class StoredProgram:
@@ -154,6 +196,14 @@ class StoredProgram:
 
     def _load_or_store(self, path: Path, key: str, static: Any, dynamic_def: Any,
                        avals: list[jax.ShapeDtypeStruct]) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self._load_or_store_untimed(path, key, static, dynamic_def, avals)
+        finally:  # the caller's wait for a prefetched program is its preparation too
+            jax.monitoring.record_event_duration_secs(LOAD_EVENT, time.perf_counter() - t0)
+
+    def _load_or_store_untimed(self, path: Path, key: str, static: Any, dynamic_def: Any,
+                               avals: list[jax.ShapeDtypeStruct]) -> Any:
         from jax import export
 
         with self._lock:

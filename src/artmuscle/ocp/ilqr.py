@@ -47,7 +47,6 @@ curvature over a full control range: keep costs of order one or tune ``mu0``.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -62,7 +61,7 @@ from artmuscle.arrays import float_array
 from artmuscle.errors import ConfigError, InputError, SolverError, check_range
 from artmuscle.ocp.problem import OptimalControlProblem
 from artmuscle.ocp.solution import RESULTS, Solution
-from artmuscle.program_store import StoredProgram
+from artmuscle.program_store import PreparationClock, StoredProgram
 
 __all__ = ["RESULTS", "ILQRSettings", "Solution", "box_qp", "default_guess", "solve",
            "solve_traceable"]
@@ -745,26 +744,6 @@ def default_guess(ocp: OptimalControlProblem) -> Float[Array, "N nu"]:
     return float_array(np.broadcast_to(np.clip(mid, lo, hi), (ocp.N, ocp.nu)))
 
 
-class _CompileClock:
-    """Sums JAX's compile-duration events (trace, lowering, backend) during a block."""
-
-    def __init__(self) -> None:
-        self.total_s = 0.0
-        self._lock = threading.Lock()
-
-    def __call__(self, event: str, duration_s: float, **_: Any) -> None:
-        if event.startswith("/jax/core/compile/"):
-            with self._lock:
-                self.total_s += duration_s
-
-    def __enter__(self) -> _CompileClock:
-        jax.monitoring.register_event_duration_secs_listener(self)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        jax.monitoring.unregister_event_duration_listener(self)
-
-
 def _run_driver(ocp: OptimalControlProblem, us0: np.ndarray, st: ILQRSettings,
                 callback: ProgressCallback | None) -> Solution:
     """Run the solve's programs; between chunks, ``callback`` gets each new iteration.
@@ -895,7 +874,7 @@ def solve(ocp: OptimalControlProblem, us0: ArrayLike | None = None, *, max_iter:
         raise InputError(f"us0 must have shape (N, nu) = {(ocp.N, ocp.nu)}; got {us0.shape}")
     if not np.all(np.isfinite(us0)):
         raise InputError("us0 must be finite; it contains NaN or inf")
-    with _CompileClock() as clock:
+    with PreparationClock() as clock:
         t0 = time.perf_counter()
         sol = _run_driver(ocp, us0, settings, callback)
         wall = time.perf_counter() - t0
