@@ -145,17 +145,13 @@ class Arm(eqx.Module):
         """Assemble a state vector ``(nx,)``; missing parts are zero (with braid hysteresis
         the ``2n`` states ``z`` too: the virgin braid)."""
         n = self.n_joints
-        q = float_array(q).reshape(n)
-        z1 = jnp.zeros(n)
-        z2 = jnp.zeros(2 * n)
-        parts = [q, z1 if dq is None else float_array(dq).reshape(n),
-                 z2 if pressures_pa is None else float_array(pressures_pa)
-                 .reshape(2 * n),
-                 z2 if pressure_rates_pa_s is None
-                 else float_array(pressure_rates_pa_s).reshape(2 * n)]
-        if self._braid is not None:
-            parts.append(z2)
-        return jnp.concatenate(parts)
+
+        def part(v: ArrayLike | None, size: int) -> Array:
+            return jnp.zeros(size) if v is None else float_array(v).reshape(size)
+
+        parts = [part(q, n), part(dq, n), part(pressures_pa, 2 * n),
+                 part(pressure_rates_pa_s, 2 * n)]
+        return jnp.concatenate(parts + ([] if self._braid is None else [jnp.zeros(2 * n)]))
 
     def with_imperfections(self, **changes: Any) -> Arm:
         """A copy whose :attr:`imperfections` have ``changes`` (fields of
@@ -166,8 +162,7 @@ class Arm(eqx.Module):
 
     def with_load(self, load_kg: ArrayLike) -> Arm:
         """A copy with an end-effector point load of ``load_kg``."""
-        return eqx.tree_at(lambda a: a.chain.load_mass_kg, self,
-                           float_array(load_kg))
+        return eqx.tree_at(lambda a: a.chain.load_mass_kg, self, float_array(load_kg))
 
     # ------------------------------------------------------------------ muscle side
     def muscle_volumes(self, q: Array) -> Array:
