@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from artmuscle.config import load_robot
+from artmuscle.errors import InputError
 from artmuscle.robustness import mismatch as mm
 from artmuscle.robustness.oracle import oracle_arm, oracle_metrics
 
@@ -51,3 +52,20 @@ def test_oracle_is_the_nominal_on_exact_plants_and_lower_with_slow_valves(arm):
     # a 0.3 s motion is valve-limited: half the flow, half the hand speed (0.496 measured;
     # the two samples are the same arm, the preset has no random errors)
     np.testing.assert_allclose(slow["ratios"], 0.496, atol=0.02)
+
+
+@pytest.mark.slow
+def test_oracle_substeps_resolve_the_braid_on_the_same_knots(arm):
+    """``substeps``: each sample's solve integrates its knots in finer RK4 steps (a braid
+    element too stiff for the task's step); the knots, controls and metric stay comparable
+    with the plain solve, and a bad count is refused."""
+    cfg = mm.load_mismatch("nominal")
+    plain, fine = (oracle_metrics("max-ee-speed", arm, cfg, 2, task_options=SHORT,
+                                  max_iter=60, indices=[1], hysteresis=True, substeps=s)
+                   for s in (1, 3))
+    assert np.isfinite(fine["metrics"]).all()
+    np.testing.assert_allclose(fine["nominal_metric"], plain["nominal_metric"], rtol=1e-12)
+    np.testing.assert_allclose(fine["ratios"], plain["ratios"], atol=0.02)
+    assert not np.array_equal(fine["metrics"], plain["metrics"])  # finer steps did run
+    with pytest.raises(InputError, match="--oracle-substeps"):
+        oracle_metrics("max-ee-speed", arm, cfg, 2, task_options=SHORT, substeps=0)

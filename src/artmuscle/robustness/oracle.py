@@ -35,6 +35,7 @@ from artmuscle.ocp import Solution
 from artmuscle.ocp.ilqr import solve
 from artmuscle.robustness import mismatch as mm
 from artmuscle.tasks import Task, make_task, metrics
+from artmuscle.tasks.problems import with_substeps
 from artmuscle.tasks.registry import definition
 from artmuscle.tasks.run import task_solver_options
 
@@ -63,7 +64,7 @@ def _better(task: Task, a: Solution, b: Solution) -> Solution:
 def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples: int,
                    seed: int = 0, *, nominal_us: Any = None,
                    indices: Sequence[int] | None = None, max_iter: int = 200,
-                   restarts: bool = False, hysteresis: bool = False,
+                   restarts: bool = False, hysteresis: bool = False, substeps: int = 1,
                    task_options: dict[str, Any] | None = None,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """The task's metric solved on each sampled plant's own arm (module docstring).
@@ -79,6 +80,9 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
             keep the better.
         hysteresis: keep each arm's braid hysteresis (:func:`oracle_arm`; a stricter
             ceiling, the task solved with the friction state in the model).
+        substeps: RK4 steps per knot of each sample's solve
+            (:func:`~artmuscle.tasks.problems.with_substeps`): the same knots and controls,
+            for a braid element too stiff for the task's step (``braid_step_ratio``).
         task_options: keyword options of the task's factory (default: none, the study's
             task).
         progress: ``progress(done, total)`` after each sample.
@@ -89,6 +93,7 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     """
     check_range("--samples", samples, 1, 4096)
     check_range("--oracle-iterations", max_iter, 1, 2000)
+    check_range("--oracle-substeps", substeps, 1, 100)
     opts = dict(task_options or {})
     # the valve factors per muscle, as every sample has them: one compiled solve for all
     arm = eqx.tree_at(lambda a: a.valve.flow_scale, arm,
@@ -108,6 +113,8 @@ def oracle_metrics(task_name: str, arm: Arm, config: mm.MismatchConfig, samples:
     vals, conv = [], []
     for n_done, i in enumerate(idx, start=1):
         task = make_task(task_name, oracle_arm(plants, i, hysteresis), **opts)
+        if substeps > 1:
+            task = with_substeps(task, substeps)
         options = task_solver_options(task)
         sol = solve(task.ocp, us_nom, max_iter=max_iter, **options)
         if restarts:
