@@ -77,13 +77,14 @@ def _oracle(name: str, arm, cfg, args, sol, by: dict) -> dict:
     path = None if args.plan_cache is None else args.plan_cache / (
         f"{name}_oracle_{cfg.name}_seed{args.seed}_of{args.samples}_first{k}"
         f"{'_smooth' if args.oracle_smooth else ''}"
-        f"{f'_sub{args.oracle_substeps}' if args.oracle_substeps > 1 else ''}.npz")
+        f"{f'_sub{args.oracle_substeps}' if args.oracle_substeps > 1 else ''}"
+        f"{'_restarts' if args.oracle_restarts else ''}.npz")
     if path is not None and path.exists():
         o = dict(np.load(path))
     else:
         o = oracle_metrics(name, arm, cfg, args.samples, args.seed, nominal_us=sol.us,
                            indices=range(k), hysteresis=not args.oracle_smooth,
-                           substeps=args.oracle_substeps,
+                           substeps=args.oracle_substeps, restarts=args.oracle_restarts,
                            progress=_progress(f"{name} oracle", "sample"))
         if path is not None:
             np.savez(path, **o)
@@ -93,6 +94,7 @@ def _oracle(name: str, arm, cfg, args, sol, by: dict) -> dict:
           file=sys.stderr, flush=True)
     return {"samples": k, "sample_indices": f"0..{k - 1}",
             "hysteresis": not args.oracle_smooth, "substeps": args.oracle_substeps,
+            "restarts": args.oracle_restarts,
             "oracle_mean": float(o["metrics"].mean()), "mean_over_nominal": float(r.mean()),
             "over_nominal_p5": float(np.percentile(r, 5)),
             "over_nominal_p95": float(np.percentile(r, 95)),
@@ -140,6 +142,8 @@ def main() -> None:
     ap.add_argument("--oracle-substeps", type=int, default=1,
                     help="RK4 steps per knot of the oracle's solves (a braid element too "
                          "stiff for the task's step)")
+    ap.add_argument("--oracle-restarts", action="store_true",
+                    help="also solve the oracle from the task's own guess, keep the better")
     ap.add_argument("--plan-cache", type=Path, default=None,
                     help="folder for the nominal solutions (<task>_plan.npz) and the oracles,"
                          " reused if there")
