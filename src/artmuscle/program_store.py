@@ -113,7 +113,7 @@ class PreparationClock:
     """
 
     def __init__(self) -> None:
-        self._thread = threading.get_ident()
+        self._thread: int | None = None  # set on entering
         self._spans: list[tuple[float, float]] = []
 
     def __call__(self, event: str, duration_s: float, **_: Any) -> None:
