@@ -1,12 +1,14 @@
 """The model options the lab elbow's identification tried (issue 15): a fill/vent asymmetric
-valve (``[valve] vent_scale``) and stiction of the braid element (``[hysteresis]
-stribeck_ratio``). Off by default (the thesis robots are unchanged), each a parameter of the
-one model, fitted by ``identify`` and written to the robot description."""
+valve (``[valve] vent_scale``), a saturating valve (``[valve] saturation_bar``), stiction of
+the braid element (``[hysteresis] stribeck_ratio``) and a moment arm that changes with the
+angle (``pulley_radius_slope_m_rad``). Off by default (the thesis robots are unchanged), each
+a parameter of the one model, fitted by ``identify`` and written to the robot description."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -15,8 +17,10 @@ from typer.testing import CliRunner
 from artmuscle.cli import app
 from artmuscle.config import load_robot, robot_config
 from artmuscle.config.schema import parse_robot, to_arm
+from artmuscle.errors import ConfigError
 from artmuscle.identify import free_parameters
 from artmuscle.identify.model import Structure, apply_parameters
+from artmuscle.identify.params import SATURATION_START_PA
 from artmuscle.model.valve import ValveParams, directional_frequency
 from artmuscle.units import PA_PER_BAR
 from lab_elbow import ELBOW, LAB_ARGS, LAB_PRES4, SHARED
@@ -58,6 +62,33 @@ def test_a_vent_scale_speeds_venting_only():
     np.testing.assert_allclose(ddp_asym[[0, 2]], 4.0 * ddp_sym[[0, 2]], rtol=1e-6)
 
 
+def test_a_saturating_valve_is_the_arms_and_its_jacobians_follow():
+    """``[valve] saturation_bar = 0.5``: a 2 bar error fills at ``tanh(4) / 4`` of the linear
+    rate, a 0.01 bar one at the linear rate; the arm's Jacobians (forward mode through its
+    dynamics) are those of the saturating valve."""
+    lin, sat = load_robot("thesis_arm_2dof"), _robot({"saturation_bar": 0.5})
+    assert lin.valve.saturation_pa is None
+    assert float(sat.valve.saturation_pa) == pytest.approx(0.5 * PA_PER_BAR)
+    x = _state(lin, 2.0)
+    u = jnp.array([4.0, 2.01, 4.0, 2.01]) * PA_PER_BAR
+    ddp_lin = np.asarray(lin.dynamics(0.0, x, u))[8:12]
+    ddp_sat = np.asarray(sat.dynamics(0.0, x, u))[8:12]
+    np.testing.assert_allclose(ddp_sat[[0, 2]], ddp_lin[[0, 2]] * np.tanh(4.0) / 4.0,
+                               rtol=1e-6)
+    np.testing.assert_allclose(ddp_sat[[1, 3]], ddp_lin[[1, 3]], rtol=1e-3)
+    _, fx, _ = sat.dynamics_and_jacobians(0.0, x, u)
+    np.testing.assert_allclose(np.asarray(fx), np.asarray(
+        jax.jacfwd(lambda s: sat.dynamics(0.0, s, u))(x)), rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, 25.0])
+def test_a_saturation_outside_its_range_is_a_clear_config_error(bad):
+    data = robot_config("thesis_arm_2dof").model_dump(mode="python", exclude_none=True)
+    data["valve"]["saturation_bar"] = bad
+    with pytest.raises(ConfigError, match="saturation_bar"):
+        parse_robot(data, "<test>")
+
+
 def test_stiction_raises_the_braid_friction_at_rest_only():
     """``stribeck_ratio = 1``: at rest the braid friction is twice the sliding one; at 20
     times ``stribeck_rate_1_s`` it is the sliding friction; without the option, unchanged."""
@@ -73,7 +104,8 @@ def test_stiction_raises_the_braid_friction_at_rest_only():
         np.testing.assert_allclose(drop_stick, 10.0 * factor, rtol=1e-4)
 
 
-@pytest.mark.parametrize("name", ["valve.vent_scale", "hysteresis.stribeck_ratio",
+@pytest.mark.parametrize("name", ["valve.vent_scale", "valve.saturation_pa",
+                                  "pulley_radius_slope_m_rad", "hysteresis.stribeck_ratio",
                                   "hysteresis.stribeck_rate_1_s"])
 def test_the_options_are_free_parameters_of_the_one_model(name):
     """Each option is fitted like any parameter: it starts at its neutral value (or the
@@ -86,6 +118,13 @@ def test_the_options_are_free_parameters_of_the_one_model(name):
     if name == "valve.vent_scale":
         assert specs[0].start == 1.0
         assert float(model.valve.vent_scale) == pytest.approx(0.7)
+    elif name == "valve.saturation_pa":  # starts at 1 bar; 0.7 Pa is below its bound
+        assert specs[0].start == SATURATION_START_PA
+        assert float(model.valve.saturation_pa) == pytest.approx(0.7)
+    elif name == "pulley_radius_slope_m_rad":  # starts at the base's constant pulley
+        assert specs[0].start == 0.0 and specs[0].upper == pytest.approx(0.25 * 0.015)
+        assert float(model.joints.pulley_radius_slope_m_rad[1]) == pytest.approx(0.7)
+        assert float(model.joints.pulley_radius_slope_m_rad[0]) == 0.0
     else:
         field = name.removeprefix("hysteresis.")
         np.testing.assert_allclose(np.asarray(getattr(model.imperfections.braid, field)), 0.7)
@@ -128,12 +167,13 @@ def test_a_rest_contraction_stays_below_eps_max_of_the_fitted_k():
 @pytest.mark.slow(minutes=2)
 def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
     """``identify`` fits the options on an up step of the real elbow and writes them
-    (``[valve] vent_scale``, ``flow_scale``, ``[hysteresis] stribeck_*``, the braid angle,
-    per-muscle ``k``); ``predict`` with the written robot gives the fit's fit percent."""
+    (``[valve] vent_scale``, ``flow_scale``, ``saturation_bar``, ``[hysteresis] stribeck_*``,
+    the braid angle, the pulley's slope, per-muscle ``k``); ``predict`` with the written robot
+    gives the fit's fit percent."""
     win = f"{LAB_PRES4}@27.6:32.1"
     free = ("damping_nms_rad,eps0_antagonist,angle_offset_rad=-1.5:1.5,k_agonist=0.5:2,"
-            "braid_angle_rad,antagonist_flow_scale,valve.vent_scale,"
-            "hysteresis.stribeck_ratio,hysteresis.stribeck_rate_1_s")
+            "braid_angle_rad,antagonist_flow_scale,valve.vent_scale,valve.saturation_pa,"
+            "pulley_radius_slope_m_rad,hysteresis.stribeck_ratio,hysteresis.stribeck_rate_1_s")
     runner = CliRunner()
     out = tmp_path / "fit"
     r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--free", free,
@@ -153,6 +193,9 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
         ident["hysteresis.stribeck_ratio"]["value"])
     assert float(arm.joints.agonist.braid_angle_rad[1]) == pytest.approx(
         ident["elbow.braid_angle_rad"]["value"])
+    assert float(arm.valve.saturation_pa) == pytest.approx(ident["valve.saturation_pa"]["value"])
+    assert float(arm.joints.pulley_radius_slope_m_rad[1]) == pytest.approx(
+        ident["elbow.pulley_radius_slope_m_rad"]["value"], abs=1e-12)
     assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)
 
 

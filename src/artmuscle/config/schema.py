@@ -233,6 +233,11 @@ class ValveConfig(_Strict):
         default=None, gt=0.0, le=100.0,
         description="factor on wn while a muscle vents (P > Pdes), against 1 while it fills "
                     "(identified; absent: the thesis's one wn both ways)")
+    saturation_bar: float | None = Field(
+        default=None, gt=0.0, le=20.0,
+        description="size at which the converter's pressure error saturates, bar: a large "
+                    "step ramps at up to wn S / 2 while a small one keeps eq. 3.2's response "
+                    "(identified; absent: the thesis's linear eq. 3.2)")
     delay_s: float = Field(default=0.0, ge=0.0, le=MAX_DELAY_S,
                            description="pure delay of the commands of this valve set, s "
                                        "(identified; 0: none)")
@@ -462,6 +467,8 @@ def to_arm(cfg: RobotConfig) -> Arm:
                           constant_wn_rad_s=_valve_constant_wn(cfg),
                           max_wn_rad_s=cfg.valve.max_wn_rad_s,
                           vent_scale=cfg.valve.vent_scale,
+                          saturation_pa=None if cfg.valve.saturation_bar is None
+                          else cfg.valve.saturation_bar * PA_PER_BAR,
                           flow_scale=_valve_flow_scale(cfg)),
         joint_limits_rad=float_array(np.deg2rad([j.limits_deg for j in js])),
         pressure_min_pa=min(lo_bar) * PA_PER_BAR,

@@ -33,6 +33,7 @@ from artmuscle.identify.params import (
     DEFAULT_YIELD_CONTRACTION,
     EPS0_MAX_FRACTION,
     HYSTERESIS_KINDS,
+    JOINT_FIELD_KINDS,
     STRIBECK_KINDS,
     STRIBECK_START,
     ParamSpec,
@@ -157,7 +158,7 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     offsets = (jnp.zeros(base.n_joints) if imp is None
                else jnp.broadcast_to(imp.angle_offset_rad, (base.n_joints,)))
     valve_value = None
-    vent = base.valve.vent_scale
+    vent, saturation = base.valve.vent_scale, base.valve.saturation_pa
     braid = base_braid(base) if structure.hysteresis else None
     if braid is not None and braid.stribeck_ratio is None and any(
             s.kind in STRIBECK_KINDS for s in structure.specs):
@@ -167,8 +168,7 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     for i, s in enumerate(structure.specs):
         v = values[i]
         j = s.joint
-        if s.kind in ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
-                      "eps0_antagonist"):
+        if s.kind in JOINT_FIELD_KINDS:
             arm = eqx.tree_at(lambda a, k=s.kind: getattr(a.joints, k), arm,
                               getattr(arm.joints, s.kind).at[j].set(v))
         elif s.kind in ("k", "k_agonist", "k_antagonist"):
@@ -194,15 +194,18 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
             valve_value = v
         elif s.kind == "valve.vent_scale":
             vent = v
+        elif s.kind == "valve.saturation_pa":
+            saturation = v
         elif s.kind == "delay_s":
             delay = v
         elif s.kind in HYSTERESIS_KINDS + STRIBECK_KINDS:
             field = s.kind.removeprefix("hysteresis.")
             braid = eqx.tree_at(lambda b, f=field: getattr(b, f), braid,
                                 jnp.full(base.n_muscles, v))
-    if valve_value is not None or vent is not base.valve.vent_scale:
+    if (valve_value is not None or vent is not base.valve.vent_scale
+            or saturation is not base.valve.saturation_pa):
         arm = eqx.tree_at(lambda a: a.valve, arm, _fitted_valve(
-            base.valve, structure.valve_law, valve_value, vent))
+            base.valve, structure.valve_law, valve_value, vent, saturation))
     for i, s in enumerate(structure.specs):
         if s.kind == "antagonist_flow_scale":  # after the fitted fv: a factor on one muscle
             scale = jnp.broadcast_to(arm.valve.flow_scale, (base.n_muscles,))
@@ -214,17 +217,19 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
 
 
 def _fitted_valve(base: ValveParams, valve_law: str, value: Array | None,
-                  vent_scale: Array | None) -> ValveParams:
+                  vent_scale: Array | None, saturation_pa: Array | None) -> ValveParams:
     """The base valve with the fitted constant: ``fv`` (m^3/s) as ``flow_scale`` on the base's
     ``flow_constant_cm3_s`` (volume law), or the constant ``wn`` (rad/s); ``value`` None: the
-    base's; the fill/vent factor ``vent_scale`` (None: symmetric); cap kept."""
+    base's; the fill/vent factor ``vent_scale`` (None: symmetric) and the error saturation
+    ``saturation_pa`` (None: linear); cap kept."""
     constant, scale = base.constant_wn_rad_s, base.flow_scale
     if value is not None and valve_law == "constant":
         constant = value
     elif value is not None:
         constant, scale = None, base.flow_scale * value / (base.flow_constant_cm3_s * 1.0e-6)
     return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=constant,
-                       max_wn_rad_s=base.max_wn_rad_s, flow_scale=scale, vent_scale=vent_scale)
+                       max_wn_rad_s=base.max_wn_rad_s, flow_scale=scale, vent_scale=vent_scale,
+                       saturation_pa=saturation_pa)
 
 
 def held_dynamics(model: Arm, structure: Structure, held_q_rad: Array, x: Array,

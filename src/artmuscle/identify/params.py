@@ -10,6 +10,7 @@ kind                           meaning (model term)                             
 =============================  =====================================================  =========
 ``damping_nms_rad``            joint viscous friction ``fv`` (5.1; K4 of 3.20)        N m s/rad
 ``coulomb_friction_nm``        dry friction ``Tc tanh(dq / vc)`` (smoothed)           N m
+``pulley_radius_slope_m_rad``  ``R1`` of the moment arm ``R(q) = R0 + R1 q``          m/rad
 ``inertia_scale``              factor on the link's inertia tensor about its COM      1
 ``com_scale``                  factor on the link's centre-of-mass offset             1
 ``eps0_agonist``               rest contraction of the agonist ``eps10`` (3.2.4)      1
@@ -22,6 +23,7 @@ kind                           meaning (model term)                             
 ``valve.flow_constant_m3_s``   ``fv`` of ``wn = 2 pi fv / V`` (3.3)                   m^3/s
 ``valve.constant_wn_rad_s``    a volume-independent ``wn`` (3.2)                      rad/s
 ``valve.vent_scale``           factor on ``wn`` while a muscle vents (fill/vent)      1
+``valve.saturation_pa``        the size at which the valve's pressure error saturates Pa
 ``delay_s``                    pure command delay (fractional, interpolated)          s
 ``hysteresis.dry_force_n``     Bouc-Wen braid friction ``F_dry`` of every muscle      N
 ``hysteresis.force_per_pa``    its pressure part ``c_p`` (``F_dry + c_p P``)          N/Pa
@@ -49,20 +51,24 @@ from artmuscle.errors import InputError
 from artmuscle.model.arm import Arm
 from artmuscle.model.muscle import eps_max
 
-JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale", "com_scale",
-               "eps0_agonist", "eps0_antagonist", "k", "k_agonist", "k_antagonist",
-               "angle_offset_rad", "braid_angle_rad", "antagonist_flow_scale")
+#: Joint kinds that are a field of :class:`~artmuscle.model.joint.JointParams` and of the
+#: description's ``[[joints]]`` of the same name (one value per joint).
+JOINT_FIELD_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
+                     "eps0_antagonist", "pulley_radius_slope_m_rad")
+JOINT_KINDS = (*JOINT_FIELD_KINDS, "inertia_scale", "com_scale", "k", "k_agonist",
+               "k_antagonist", "angle_offset_rad", "braid_angle_rad", "antagonist_flow_scale")
 HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
                     "hysteresis.yield_contraction")
 #: Options of the braid element: free only when named (not in its default free set).
 STRIBECK_KINDS = ("hysteresis.stribeck_ratio", "hysteresis.stribeck_rate_1_s")
 GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", "valve.vent_scale",
-                "delay_s", *HYSTERESIS_KINDS, *STRIBECK_KINDS)
+                "valve.saturation_pa", "delay_s", *HYSTERESIS_KINDS, *STRIBECK_KINDS)
 #: The default free set of a joint (the valve and delay are added once).
 DEFAULT_JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale",
                        "eps0_agonist", "eps0_antagonist", "k", "angle_offset_rad")
 #: Typical magnitude (theta scale) of parameters that may start at zero.
 _TYPICAL = {"damping_nms_rad": 0.5, "coulomb_friction_nm": 0.2, "angle_offset_rad": 0.02,
+            "pulley_radius_slope_m_rad": 1.0e-3,
             "delay_s": 0.02, "eps0_agonist": 0.05, "eps0_antagonist": 0.05,
             "hysteresis.dry_force_n": 5.0, "hysteresis.force_per_pa": 3.0e-5}
 #: A fitted rest contraction stays below this fraction of its muscle's ``eps_max`` (the
@@ -74,6 +80,9 @@ _OFF_ZERO = {"delay_s": 0.01, "hysteresis.dry_force_n": 2.0, "hysteresis.force_p
 #: Where the Stribeck option starts when the base robot has none (1: twice the sliding
 #: friction at rest; 0.05/s: about 0.6 rad/s at the elbow).
 STRIBECK_START = {"hysteresis.stribeck_ratio": 1.0, "hysteresis.stribeck_rate_1_s": 0.05}
+#: Where the valve's error saturation starts when the base robot has none, Pa (1 bar: about
+#: half the antagonistic steps of the lab's logs).
+SATURATION_START_PA = 1.0e5
 #: The braid element a fit switches on when the base robot has none.
 DEFAULT_YIELD_CONTRACTION = 0.005
 
@@ -102,7 +111,7 @@ class ParamSpec:
 
 def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
     jp = arm.joints
-    if kind in ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist", "eps0_antagonist"):
+    if kind in JOINT_FIELD_KINDS:
         return float(np.asarray(getattr(jp, kind))[j])
     if kind in ("k", "k_agonist"):
         return float(np.asarray(jp.agonist.k)[j])
@@ -137,6 +146,9 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return arm.valve.flow_constant_cm3_s * 1.0e-6
     if kind == "valve.vent_scale":
         return 1.0 if arm.valve.vent_scale is None else float(arm.valve.vent_scale)
+    if kind == "valve.saturation_pa":
+        sat = arm.valve.saturation_pa
+        return SATURATION_START_PA if sat is None else float(sat)
     if kind == "valve.constant_wn_rad_s":
         if arm.valve.constant_wn_rad_s is not None:
             return float(np.mean(np.asarray(arm.valve.constant_wn_rad_s)))
@@ -152,6 +164,9 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.0, max(10.0 * start, 3.0)
     if kind in ("inertia_scale", "com_scale"):
         return 0.2, 5.0
+    if kind == "pulley_radius_slope_m_rad":  # the moment arm stays within R0 / 2 .. 3 R0 / 2
+        r0 = float(np.asarray(arm.joints.pulley_radius_m)[j])
+        return -0.25 * r0, 0.25 * r0
     if kind in ("eps0_agonist", "eps0_antagonist"):
         m = arm.joints.agonist if kind == "eps0_agonist" else arm.joints.antagonist
         return -0.2, EPS0_MAX_FRACTION * float(np.asarray(eps_max(m))[j])
@@ -169,6 +184,8 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.5, 2000.0
     if kind == "valve.vent_scale":
         return 0.1, 10.0
+    if kind == "valve.saturation_pa":
+        return 5.0e3, 2.0e6
     if kind == "delay_s":
         return 0.0, 0.25
     if kind == "hysteresis.dry_force_n":

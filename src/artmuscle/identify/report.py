@@ -24,8 +24,9 @@ import numpy as np
 
 from artmuscle.config.schema import RobotConfig, parse_robot
 from artmuscle.identify.fit import FileResult, Identification
-from artmuscle.identify.params import EPS0_MAX_FRACTION
+from artmuscle.identify.params import EPS0_MAX_FRACTION, JOINT_FIELD_KINDS
 from artmuscle.model.muscle import eps_max
+from artmuscle.units import PA_PER_BAR
 
 HYSTERESIS_CAVEAT = (
     "The identified model has no hysteresis: real McKibben joints settle a few hundredths of "
@@ -132,14 +133,16 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
         if spec.kind == "valve.vent_scale":
             data["valve"]["vent_scale"] = v
             continue
+        if spec.kind == "valve.saturation_pa":
+            data["valve"]["saturation_bar"] = v / PA_PER_BAR
+            continue
         joint = data["joints"][spec.joint]
         if spec.kind == "antagonist_flow_scale":
             fs = list(data["valve"].get("flow_scale") or [1.0] * 2 * len(data["joints"]))
             fs[2 * spec.joint + 1] = fs[2 * spec.joint] * v
             data["valve"]["flow_scale"] = fs
             continue
-        if spec.kind in ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
-                         "eps0_antagonist"):
+        if spec.kind in JOINT_FIELD_KINDS:
             joint[spec.kind] = v
         elif spec.kind == "angle_offset_rad":
             joint["angle_offset_rad"] = v

@@ -235,7 +235,7 @@ class Arm(eqx.Module):
         ddq = self.joint_accelerations(q, dq, p, z)
         wn = directional_frequency(self.natural_frequencies(q), p, pressure_des_pa,
                                    self.valve)
-        ddp = pressure_acceleration(p, dp, pressure_des_pa, wn)
+        ddp = pressure_acceleration(p, dp, pressure_des_pa, wn, self.valve.saturation_pa)
         if z is None:
             return jnp.concatenate([dq, ddq, dp, ddp])
         dz = self._braid.rate(z, self.contraction_rates(q, dq))
@@ -305,9 +305,10 @@ class Arm(eqx.Module):
 
     @property
     def _needs_forward_mode(self) -> bool:
-        """Whether :meth:`dynamics_and_jacobians` takes forward mode through
-        :meth:`dynamics` (imperfections, a fill/vent valve) instead of the structure."""
-        return self.imperfections is not None or self.valve.vent_scale is not None
+        """Whether :meth:`dynamics_and_jacobians` takes forward mode through :meth:`dynamics`
+        (imperfections, a fill/vent or saturating valve) instead of the structure."""
+        options = (self.imperfections, self.valve.vent_scale, self.valve.saturation_pa)
+        return any(option is not None for option in options)
 
     def _linearisation(self, x: Array, pressure_des_pa: Array
                        ) -> tuple[Array, _Linearisation, Array]:

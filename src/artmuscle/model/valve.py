@@ -40,6 +40,11 @@ class ValveParams(eqx.Module):
             against 1 while it fills: the converter's fill/vent asymmetry (exhaust and supply
             ports differ). ``None`` (default, the thesis's eq. 3.2): one ``wn`` both ways. An
             array leaf when given (the identification fits it); :func:`directional_frequency`.
+        saturation_pa: if given, ``()`` Pa: the converter's pressure error saturates smoothly
+            at this size (``S tanh((Pdes - P) / S)`` in eq. 3.2), so that a large step ramps
+            at up to ``wn S / 2`` Pa/s while a small one keeps the linear response: the
+            limited flow of a real valve. ``None`` (default): the thesis's linear eq. 3.2.
+            An array leaf when given (the identification fits it).
     """
 
     flow_constant_cm3_s: float = eqx.field(static=True, default=380.0)
@@ -47,6 +52,7 @@ class ValveParams(eqx.Module):
     max_wn_rad_s: float = eqx.field(static=True, default=100.0)
     flow_scale: Array = eqx.field(converter=jnp.asarray, default=1.0)
     vent_scale: Array | None = eqx.field(default=None, converter=_optional_array)
+    saturation_pa: Array | None = eqx.field(default=None, converter=_optional_array)
 
 
 #: Pressure difference ``P - Pdes`` over which the fill/vent factor blends, Pa (0.02 bar):
@@ -90,10 +96,17 @@ def directional_frequency(wn_rad_s: ArrayLike, pressure_pa: ArrayLike,
 
 
 def pressure_acceleration(pressure_pa: ArrayLike, pressure_rate_pa_s: ArrayLike,
-                          pressure_des_pa: ArrayLike, wn_rad_s: ArrayLike) -> Array:
+                          pressure_des_pa: ArrayLike, wn_rad_s: ArrayLike,
+                          saturation_pa: ArrayLike | None = None) -> Array:
     """Second derivative of the pressure (eq. 3.2), Pa/s^2.
 
-    ``ddP = wn^2 (Pdes - P) - 2 wn dP`` (critically damped, unit static gain).
+    ``ddP = wn^2 (Pdes - P) - 2 wn dP`` (critically damped, unit static gain); with a
+    ``saturation_pa`` ``S`` (:attr:`ValveParams.saturation_pa`) the error is
+    ``S tanh((Pdes - P) / S)``: the same response to errors well below ``S``, a ramp of at
+    most ``wn S / 2`` Pa/s towards a far one. The one place of eq. 3.2.
     """
     wn = jnp.asarray(wn_rad_s)
-    return wn**2 * (jnp.asarray(pressure_des_pa) - pressure_pa) - 2.0 * wn * pressure_rate_pa_s
+    error = jnp.asarray(pressure_des_pa) - pressure_pa
+    if saturation_pa is not None:
+        error = saturation_pa * jnp.tanh(error / saturation_pa)
+    return wn**2 * error - 2.0 * wn * pressure_rate_pa_s
