@@ -199,22 +199,27 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
     assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)
 
 
-# ----------------------------------------------------------------------------- candidate
-CANDIDATE = Path(__file__).resolve().parents[1] / "examples/data/lab_elbow_stiction_robot.toml"
-#: the candidate on the windows it was not trained on (docs/identification.md), fit %.
-CANDIDATE_HELD_OUT = {(SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"): 95.36,
-                      (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"): 94.49,
-                      (LAB_PRES4, "@27.6:32.1"): 96.00,
-                      (LAB_PRES4, "@52.4:56.9"): 92.82}
+# ----------------------------------------------------------------------------- candidates
+DATA = Path(__file__).resolve().parents[1] / "examples/data"
+#: each candidate on the windows it was not trained on (docs/identification.md), fit %:
+#: pres2 up, pres2 down, pres4 up, pres4 down
+CANDIDATE_HELD_OUT = {"lab_elbow_stiction_robot.toml": (95.36, 94.49, 96.00, 92.82),
+                      "lab_elbow_saturation_robot.toml": (96.74, 93.92, 96.49, 93.01)}
+HELD_OUT_WINDOWS = ((SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"),
+                    (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"),
+                    (LAB_PRES4, "@27.6:32.1"), (LAB_PRES4, "@52.4:56.9"))
 
 
 @pytest.mark.parametrize("log", [LAB_PRES4, SHARED / "simwithinitpres2step.csv.gz"],
                          ids=["pres4", "pres2"])
-def test_the_stiction_candidate_predicts_its_held_out_windows_as_documented(log):
+@pytest.mark.parametrize("candidate", sorted(CANDIDATE_HELD_OUT))
+def test_the_candidates_predict_their_held_out_windows_as_documented(candidate, log):
     if not log.is_file():
         pytest.skip("the shared lab elbow logs are not here")
-    cases = {f"{p}{w}": want for (p, w), want in CANDIDATE_HELD_OUT.items() if p == log}
-    r = CliRunner().invoke(app, ["predict", *cases, "--robot", str(CANDIDATE), *ELBOW,
+    cases = {f"{p}{w}": want for (p, w), want in zip(HELD_OUT_WINDOWS,
+                                                      CANDIDATE_HELD_OUT[candidate],
+                                                      strict=True) if p == log}
+    r = CliRunner().invoke(app, ["predict", *cases, "--robot", str(DATA / candidate), *ELBOW,
                                  *LAB_ARGS, "--json"])
     assert r.exit_code == 0, r.output
     got = _json(r)["fit_percent"]
