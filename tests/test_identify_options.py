@@ -19,12 +19,14 @@ from artmuscle.config import load_robot, robot_config
 from artmuscle.config.schema import parse_robot, to_arm
 from artmuscle.errors import ConfigError
 from artmuscle.identify import free_parameters
-from artmuscle.identify.model import Structure, apply_parameters
+from artmuscle.identify.model import Structure, apply_parameters, base_braid
 from artmuscle.identify.params import SATURATION_START_PA
 from artmuscle.model.valve import ValveParams, directional_frequency
 from artmuscle.units import PA_PER_BAR
 from lab_elbow import ELBOW, LAB_ARGS, LAB_PRES4, SHARED
 from lab_elbow import cli_json as _json
+
+DATA = Path(__file__).resolve().parents[1] / "examples/data"
 
 
 def _robot(valve: dict | None = None, hyst: dict | None = None):
@@ -132,6 +134,22 @@ def test_the_options_are_free_parameters_of_the_one_model(name):
         assert getattr(model.imperfections.braid, other) is not None
 
 
+def test_a_braid_that_holds_a_force_starts_as_written():
+    """A braid switched on without force starts its dry friction at 2 N (off its bound); a
+    written robot whose braid fitted ``F_dry`` to 0 (with a pressure part) starts at that 0,
+    so that a refit from a written robot starts at its optimum."""
+    bare = load_robot("thesis_arm_2dof")
+    switched_on = bare.with_imperfections(braid=base_braid(bare))
+    fitted = load_robot(DATA / "lab_elbow_saturation_robot.toml")
+    assert float(fitted.imperfections.braid.dry_force_n[0]) == 0.0
+    names = ["hysteresis.dry_force_n", "hysteresis.force_per_pa"]
+    starts = {a: [s.start for s in free_parameters(arm, (1,), names, True) if s.name in names]
+              for a, arm in (("on", switched_on), ("fitted", fitted))}
+    assert starts["on"] == [2.0, 1.0e-5]
+    assert starts["fitted"] == [0.0, pytest.approx(
+        float(fitted.imperfections.braid.force_per_pa[0]))]
+
+
 def test_a_rest_contraction_stays_below_eps_max_of_the_fitted_k():
     """``eps_max = (1 - sqrt(b / a)) / k`` falls as ``k`` rises: with both free, a rest
     contraction at its static bound (0.95 eps_max of the base ``k``) would pass the fitted
@@ -200,7 +218,6 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
 
 
 # ----------------------------------------------------------------------------- candidates
-DATA = Path(__file__).resolve().parents[1] / "examples/data"
 #: each candidate on the windows it was not trained on (docs/identification.md), fit %:
 #: pres2 up, pres2 down, pres4 up, pres4 down
 CANDIDATE_HELD_OUT = {"lab_elbow_stiction_robot.toml": (95.36, 94.49, 96.00, 92.82),

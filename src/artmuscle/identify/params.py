@@ -157,6 +157,16 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
     raise AssertionError(kind)
 
 
+def _has_element(arm: Arm, kind: str) -> bool:
+    """Whether ``arm``'s braid already holds a force (a zero of one of its parameters was
+    then fitted, and the fit starts from it: a refit from a written robot starts at that
+    robot's optimum); a zero delay, or a braid without force (``--hysteresis`` switching the
+    element on), starts off zero."""
+    braid = None if arm.imperfections is None else arm.imperfections.braid
+    return kind in HYSTERESIS_KINDS and braid is not None and bool(
+        np.any(np.asarray(braid.dry_force_n) > 0) or np.any(np.asarray(braid.force_per_pa) > 0))
+
+
 def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, float]:
     if kind == "damping_nms_rad":
         return 0.0, max(10.0 * start, 5.0)
@@ -217,8 +227,8 @@ def _make_spec(arm: Arm, name: str, kind: str, j: int, moving: tuple[int, ...],
                 from None
         if not hi > lo:
             raise InputError(f"--free {name}: upper bound {hi:g} must exceed lower {lo:g}")
-    if kind in _OFF_ZERO and start == 0.0:
-        start = _OFF_ZERO[kind]  # a robot without a delay / friction: start off zero
+    if kind in _OFF_ZERO and start == 0.0 and not _has_element(arm, kind):
+        start = _OFF_ZERO[kind]  # a robot without a delay / braid: start off zero
     start = float(np.clip(start, lo, hi))
     if kind in ("delay_s", "angle_offset_rad", "hysteresis.dry_force_n",
                 "hysteresis.force_per_pa") or abs(start) < 1e-12:
