@@ -157,14 +157,13 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
     raise AssertionError(kind)
 
 
-def _has_element(arm: Arm, kind: str) -> bool:
-    """Whether ``arm``'s braid already holds a force (a zero of one of its parameters was
-    then fitted, and the fit starts from it: a refit from a written robot starts at that
-    robot's optimum); a zero delay, or a braid without force (``--hysteresis`` switching the
-    element on), starts off zero."""
+def _braid_holds_force(arm: Arm) -> bool:
+    """Whether ``arm``'s braid holds a force: a zero of one of its parameters was then fitted,
+    and a fit starts from it (a refit from a written robot starts at that robot's optimum),
+    while a braid without force (``--hysteresis`` switching it on) starts off zero."""
     braid = None if arm.imperfections is None else arm.imperfections.braid
-    return kind in HYSTERESIS_KINDS and braid is not None and bool(
-        np.any(np.asarray(braid.dry_force_n) > 0) or np.any(np.asarray(braid.force_per_pa) > 0))
+    return braid is not None and bool(np.any(np.asarray(braid.dry_force_n) > 0)
+                                      or np.any(np.asarray(braid.force_per_pa) > 0))
 
 
 def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, float]:
@@ -174,7 +173,7 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.0, max(10.0 * start, 3.0)
     if kind in ("inertia_scale", "com_scale"):
         return 0.2, 5.0
-    if kind == "pulley_radius_slope_m_rad":  # the moment arm stays within R0 / 2 .. 3 R0 / 2
+    if kind == "pulley_radius_slope_m_rad":  # R(q) within R0 / 2 .. 3 R0 / 2 over +-2 rad
         r0 = float(np.asarray(arm.joints.pulley_radius_m)[j])
         return -0.25 * r0, 0.25 * r0
     if kind in ("eps0_agonist", "eps0_antagonist"):
@@ -227,8 +226,9 @@ def _make_spec(arm: Arm, name: str, kind: str, j: int, moving: tuple[int, ...],
                 from None
         if not hi > lo:
             raise InputError(f"--free {name}: upper bound {hi:g} must exceed lower {lo:g}")
-    if kind in _OFF_ZERO and start == 0.0 and not _has_element(arm, kind):
-        start = _OFF_ZERO[kind]  # a robot without a delay / braid: start off zero
+    fitted_zero = kind in HYSTERESIS_KINDS and _braid_holds_force(arm)
+    if kind in _OFF_ZERO and start == 0.0 and not fitted_zero:
+        start = _OFF_ZERO[kind]  # a robot without a delay / braid force: start off zero
     start = float(np.clip(start, lo, hi))
     if kind in ("delay_s", "angle_offset_rad", "hysteresis.dry_force_n",
                 "hysteresis.force_per_pa") or abs(start) < 1e-12:

@@ -245,7 +245,8 @@ def _truncated_normal(key: Array, shape: tuple[int, ...]) -> Array:
 
 def _perturb_arm(arm: Arm, rel_std: float, key: Array) -> Arm:
     """Multiply every floating array leaf of ``arm.joints`` and ``arm.chain`` (except the
-    geometry of the joint axes/offsets and gravity) by ``1 + rel_std e``, per element.
+    geometry of the joint axes/offsets and gravity), and the valve's fill/vent factor and
+    saturation where the arm has them, by ``1 + rel_std e``, per element.
     (The valve's ``flow_scale`` and constant ``wn`` are kept: the plant's own ``fv`` is drawn
     in ``_build``.)"""
     keep = {"joint_axes", "joint_offsets_m", "gravity_m_s2", "ee_offset_m",
