@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from artmuscle.cli import app
 from artmuscle.config import load_robot, robot_config
 from artmuscle.config.schema import parse_robot, to_arm
-from artmuscle.errors import ConfigError
+from artmuscle.errors import ConfigError, InputError
 from artmuscle.identify import free_parameters
 from artmuscle.identify.model import Structure, apply_parameters, base_braid
 from artmuscle.identify.params import SATURATION_START_PA
@@ -83,12 +83,29 @@ def test_a_saturating_valve_is_the_arms_and_its_jacobians_follow():
         jax.jacfwd(lambda s: sat.dynamics(0.0, s, u))(x)), rtol=1e-9, atol=1e-6)
 
 
-@pytest.mark.parametrize("bad", [0.0, -1.0, 25.0])
-def test_a_saturation_outside_its_range_is_a_clear_config_error(bad):
+@pytest.mark.parametrize(("valve", "bad"), [({"saturation_bar": 0.0}, "saturation_bar"),
+                                            ({"saturation_bar": -1.0}, "saturation_bar"),
+                                            ({"saturation_bar": 25.0}, "saturation_bar"),
+                                            ({"vent_saturation_bar": 0.5}, "needs"),
+                                            ({"saturation_bar": 0.5,
+                                              "vent_saturation_bar": 0.0}, "vent_saturation")])
+def test_a_saturation_outside_its_range_is_a_clear_config_error(valve, bad):
     data = robot_config("thesis_arm_2dof").model_dump(mode="python", exclude_none=True)
-    data["valve"]["saturation_bar"] = bad
-    with pytest.raises(ConfigError, match="saturation_bar"):
+    data["valve"].update(valve)
+    with pytest.raises(ConfigError, match=bad):
         parse_robot(data, "<test>")
+
+
+def test_a_vent_saturation_is_fitted_only_beside_a_saturation():
+    arm = load_robot("thesis_arm_2dof")
+    with pytest.raises(InputError, match=r"free valve\.saturation_pa too"):
+        free_parameters(arm, (1,), ["valve.vent_saturation_pa"])
+    specs = free_parameters(arm, (1,), ["valve.saturation_pa", "valve.vent_saturation_pa"])
+    assert [s.start for s in specs] == [SATURATION_START_PA, SATURATION_START_PA]
+    st = Structure(moving=(1,), specs=specs, valve_law="volume", substeps=1, hysteresis=False)
+    model = apply_parameters(arm, st, jnp.array([8.0e4, 4.0e4]))
+    assert float(model.valve.saturation_pa) == pytest.approx(8.0e4)
+    assert float(model.valve.vent_saturation_pa) == pytest.approx(4.0e4)
 
 
 def test_stiction_raises_the_braid_friction_at_rest_only():
@@ -191,7 +208,8 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
     win = f"{LAB_PRES4}@27.6:32.1"
     free = ("damping_nms_rad,eps0_antagonist,angle_offset_rad=-1.5:1.5,k_agonist=0.5:2,"
             "braid_angle_rad,antagonist_flow_scale,valve.vent_scale,valve.saturation_pa,"
-            "pulley_radius_slope_m_rad,hysteresis.stribeck_ratio,hysteresis.stribeck_rate_1_s")
+            "valve.vent_saturation_pa,pulley_radius_slope_m_rad,hysteresis.stribeck_ratio,"
+            "hysteresis.stribeck_rate_1_s")
     runner = CliRunner()
     out = tmp_path / "fit"
     r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--free", free,
@@ -211,7 +229,9 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
         ident["hysteresis.stribeck_ratio"]["value"])
     assert float(arm.joints.agonist.braid_angle_rad[1]) == pytest.approx(
         ident["elbow.braid_angle_rad"]["value"])
-    assert float(arm.valve.saturation_pa) == pytest.approx(ident["valve.saturation_pa"]["value"])
+    for field in ("saturation_pa", "vent_saturation_pa"):
+        assert float(getattr(arm.valve, field)) == pytest.approx(
+            ident[f"valve.{field}"]["value"])
     assert float(arm.joints.pulley_radius_slope_m_rad[1]) == pytest.approx(
         ident["elbow.pulley_radius_slope_m_rad"]["value"], abs=1e-12)
     assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)

@@ -238,9 +238,20 @@ class ValveConfig(_Strict):
         description="size at which the converter's pressure error saturates, bar: a large "
                     "step ramps at up to wn S / 2 while a small one keeps eq. 3.2's response "
                     "(identified; absent: the thesis's linear eq. 3.2)")
+    vent_saturation_bar: float | None = Field(
+        default=None, gt=0.0, le=20.0,
+        description="the same saturation while a muscle vents (P > Pdes), bar; needs "
+                    "saturation_bar (identified; absent: saturation_bar both ways)")
     delay_s: float = Field(default=0.0, ge=0.0, le=MAX_DELAY_S,
                            description="pure delay of the commands of this valve set, s "
                                        "(identified; 0: none)")
+
+    @model_validator(mode="after")
+    def _vent_saturation_needs_saturation(self) -> ValveConfig:
+        if self.vent_saturation_bar is not None and self.saturation_bar is None:
+            raise ValueError("vent_saturation_bar needs saturation_bar (the filling side's "
+                             "saturation, bar, in (0, 20])")
+        return self
 
 
 class HysteresisConfig(_Strict):
@@ -467,8 +478,8 @@ def to_arm(cfg: RobotConfig) -> Arm:
                           constant_wn_rad_s=_valve_constant_wn(cfg),
                           max_wn_rad_s=cfg.valve.max_wn_rad_s,
                           vent_scale=cfg.valve.vent_scale,
-                          saturation_pa=None if cfg.valve.saturation_bar is None
-                          else cfg.valve.saturation_bar * PA_PER_BAR,
+                          saturation_pa=_pa_or_none(cfg.valve.saturation_bar),
+                          vent_saturation_pa=_pa_or_none(cfg.valve.vent_saturation_bar),
                           flow_scale=_valve_flow_scale(cfg)),
         joint_limits_rad=float_array(np.deg2rad([j.limits_deg for j in js])),
         pressure_min_pa=min(lo_bar) * PA_PER_BAR,
@@ -478,6 +489,10 @@ def to_arm(cfg: RobotConfig) -> Arm:
         muscle_pressure_max_pa=tuple(v * PA_PER_BAR for v in hi_bar) if per_muscle else None,
         joint_names=tuple(j.name for j in js), name=cfg.name)
     return _with_experiment_maps(arm, cfg)
+
+
+def _pa_or_none(bar: float | None) -> float | None:
+    return None if bar is None else bar * PA_PER_BAR
 
 
 def _valve_constant_wn(cfg: RobotConfig) -> Any:

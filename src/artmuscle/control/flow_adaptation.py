@@ -134,8 +134,7 @@ class FlowAdaptation(eqx.Module):
 
         def rate(t, z, p_des):
             wn = arm.natural_frequencies(q0 + (t / self.dt_s) * (q1 - q0))
-            return jnp.stack([z[1], pressure_acceleration(z[0], z[1], p_des, wn,
-                                                         arm.valve.saturation_pa)])
+            return jnp.stack([z[1], pressure_acceleration(z[0], z[1], p_des, wn, arm.valve)])
 
         def substep(z, i):
             return rk4(rate, i * h, z, pressure_des_pa, h), None

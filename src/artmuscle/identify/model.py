@@ -36,6 +36,7 @@ from artmuscle.identify.params import (
     JOINT_FIELD_KINDS,
     STRIBECK_KINDS,
     STRIBECK_START,
+    VALVE_OPTION_KINDS,
     ParamSpec,
 )
 from artmuscle.io.logs import MotionLog
@@ -158,7 +159,8 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
     offsets = (jnp.zeros(base.n_joints) if imp is None
                else jnp.broadcast_to(imp.angle_offset_rad, (base.n_joints,)))
     valve_value = None
-    vent, saturation = base.valve.vent_scale, base.valve.saturation_pa
+    vent = base.valve.vent_scale
+    saturation = (base.valve.saturation_pa, base.valve.vent_saturation_pa)  # fill, vent
     braid = base_braid(base) if structure.hysteresis else None
     if braid is not None and braid.stribeck_ratio is None and any(
             s.kind in STRIBECK_KINDS for s in structure.specs):
@@ -195,15 +197,16 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
         elif s.kind == "valve.vent_scale":
             vent = v
         elif s.kind == "valve.saturation_pa":
-            saturation = v
+            saturation = (v, saturation[1])
+        elif s.kind == "valve.vent_saturation_pa":
+            saturation = (saturation[0], v)
         elif s.kind == "delay_s":
             delay = v
         elif s.kind in HYSTERESIS_KINDS + STRIBECK_KINDS:
             field = s.kind.removeprefix("hysteresis.")
             braid = eqx.tree_at(lambda b, f=field: getattr(b, f), braid,
                                 jnp.full(base.n_muscles, v))
-    if (valve_value is not None or vent is not base.valve.vent_scale
-            or saturation is not base.valve.saturation_pa):
+    if valve_value is not None or any(s.kind in VALVE_OPTION_KINDS for s in structure.specs):
         arm = eqx.tree_at(lambda a: a.valve, arm, _fitted_valve(
             base.valve, structure.valve_law, valve_value, vent, saturation))
     for i, s in enumerate(structure.specs):
@@ -217,11 +220,12 @@ def apply_parameters(base: Arm, structure: Structure, values: Array) -> Arm:
 
 
 def _fitted_valve(base: ValveParams, valve_law: str, value: Array | None,
-                  vent_scale: Array | None, saturation_pa: Array | None) -> ValveParams:
+                  vent_scale: Array | None,
+                  saturation_pa: tuple[Array | None, Array | None]) -> ValveParams:
     """The base valve with the fitted constant: ``fv`` (m^3/s) as ``flow_scale`` on the base's
     ``flow_constant_cm3_s`` (volume law), or the constant ``wn`` (rad/s); ``value`` None: the
-    base's; the fill/vent factor ``vent_scale`` (None: symmetric) and the error saturation
-    ``saturation_pa`` (None: linear); cap kept."""
+    base's; the fill/vent factor ``vent_scale`` (None: symmetric) and the error saturations
+    ``saturation_pa`` (filling, venting; None: linear, the filling one both ways); cap kept."""
     constant, scale = base.constant_wn_rad_s, base.flow_scale
     if value is not None and valve_law == "constant":
         constant = value
@@ -229,7 +233,7 @@ def _fitted_valve(base: ValveParams, valve_law: str, value: Array | None,
         constant, scale = None, base.flow_scale * value / (base.flow_constant_cm3_s * 1.0e-6)
     return ValveParams(flow_constant_cm3_s=base.flow_constant_cm3_s, constant_wn_rad_s=constant,
                        max_wn_rad_s=base.max_wn_rad_s, flow_scale=scale, vent_scale=vent_scale,
-                       saturation_pa=saturation_pa)
+                       saturation_pa=saturation_pa[0], vent_saturation_pa=saturation_pa[1])
 
 
 def held_dynamics(model: Arm, structure: Structure, held_q_rad: Array, x: Array,

@@ -24,6 +24,7 @@ kind                           meaning (model term)                             
 ``valve.constant_wn_rad_s``    a volume-independent ``wn`` (3.2)                      rad/s
 ``valve.vent_scale``           factor on ``wn`` while a muscle vents (fill/vent)      1
 ``valve.saturation_pa``        the size at which the valve's pressure error saturates Pa
+``valve.vent_saturation_pa``   the same while a muscle vents (needs a saturation)     Pa
 ``delay_s``                    pure command delay (fractional, interpolated)          s
 ``hysteresis.dry_force_n``     Bouc-Wen braid friction ``F_dry`` of every muscle      N
 ``hysteresis.force_per_pa``    its pressure part ``c_p`` (``F_dry + c_p P``)          N/Pa
@@ -61,8 +62,10 @@ HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
                     "hysteresis.yield_contraction")
 #: Options of the braid element: free only when named (not in its default free set).
 STRIBECK_KINDS = ("hysteresis.stribeck_ratio", "hysteresis.stribeck_rate_1_s")
-GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", "valve.vent_scale",
-                "valve.saturation_pa", "delay_s", *HYSTERESIS_KINDS, *STRIBECK_KINDS)
+#: Options of the valve (a factor on its ``wn`` venting, its error saturations).
+VALVE_OPTION_KINDS = ("valve.vent_scale", "valve.saturation_pa", "valve.vent_saturation_pa")
+GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", *VALVE_OPTION_KINDS,
+                "delay_s", *HYSTERESIS_KINDS, *STRIBECK_KINDS)
 #: The default free set of a joint (the valve and delay are added once).
 DEFAULT_JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale",
                        "eps0_agonist", "eps0_antagonist", "k", "angle_offset_rad")
@@ -146,8 +149,10 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return arm.valve.flow_constant_cm3_s * 1.0e-6
     if kind == "valve.vent_scale":
         return 1.0 if arm.valve.vent_scale is None else float(arm.valve.vent_scale)
-    if kind == "valve.saturation_pa":
-        sat = arm.valve.saturation_pa
+    if kind in ("valve.saturation_pa", "valve.vent_saturation_pa"):
+        sat = getattr(arm.valve, kind.removeprefix("valve."))
+        if sat is None and kind == "valve.vent_saturation_pa":  # starts symmetric
+            sat = arm.valve.saturation_pa
         return SATURATION_START_PA if sat is None else float(sat)
     if kind == "valve.constant_wn_rad_s":
         if arm.valve.constant_wn_rad_s is not None:
@@ -193,7 +198,7 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.5, 2000.0
     if kind == "valve.vent_scale":
         return 0.1, 10.0
-    if kind == "valve.saturation_pa":
+    if kind in ("valve.saturation_pa", "valve.vent_saturation_pa"):
         return 5.0e3, 2.0e6
     if kind == "delay_s":
         return 0.0, 0.25
@@ -313,6 +318,11 @@ def free_parameters(arm: Arm, moving: tuple[int, ...], free: list[str] | None = 
         if "k" in jk and jk & {"k_agonist", "k_antagonist"}:
             raise InputError(f"--free: joint {names[j]!r}: give k or k_agonist/k_antagonist, "
                              f"not both")
+    if ("valve.vent_saturation_pa" in kinds and "valve.saturation_pa" not in kinds
+            and arm.valve.saturation_pa is None):
+        raise InputError("--free valve.vent_saturation_pa needs a saturation of the filling "
+                         "side: free valve.saturation_pa too, or start from a robot with "
+                         "[valve] saturation_bar")
     if hysteresis is False and kinds & set(HYSTERESIS_KINDS + STRIBECK_KINDS):
         raise InputError("--free names hysteresis.* parameters but --no-hysteresis switches "
                          "the braid element off; drop one of them")

@@ -133,8 +133,9 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
         if spec.kind == "valve.vent_scale":
             data["valve"]["vent_scale"] = v
             continue
-        if spec.kind == "valve.saturation_pa":
-            data["valve"]["saturation_bar"] = v / PA_PER_BAR
+        if spec.kind in ("valve.saturation_pa", "valve.vent_saturation_pa"):
+            data["valve"][spec.kind.removeprefix("valve.").replace("_pa", "_bar")] = \
+                v / PA_PER_BAR
             continue
         joint = data["joints"][spec.joint]
         if spec.kind == "antagonist_flow_scale":

@@ -235,7 +235,7 @@ class Arm(eqx.Module):
         ddq = self.joint_accelerations(q, dq, p, z)
         wn = directional_frequency(self.natural_frequencies(q), p, pressure_des_pa,
                                    self.valve)
-        ddp = pressure_acceleration(p, dp, pressure_des_pa, wn, self.valve.saturation_pa)
+        ddp = pressure_acceleration(p, dp, pressure_des_pa, wn, self.valve)
         if z is None:
             return jnp.concatenate([dq, ddq, dp, ddp])
         dz = self._braid.rate(z, self.contraction_rates(q, dq))

@@ -45,6 +45,10 @@ class ValveParams(eqx.Module):
             at up to ``wn S / 2`` Pa/s while a small one keeps the linear response: the
             limited flow of a real valve. ``None`` (default): the thesis's linear eq. 3.2.
             An array leaf when given (the identification fits it).
+        vent_saturation_pa: if given (with ``saturation_pa``), ``()`` Pa: the saturation
+            while a muscle vents (``P > Pdes``; exhaust and supply ports limit the flow
+            differently), blended as :func:`directional_frequency` does; ``None``: the same
+            ``saturation_pa`` both ways.
     """
 
     flow_constant_cm3_s: float = eqx.field(static=True, default=380.0)
@@ -53,6 +57,7 @@ class ValveParams(eqx.Module):
     flow_scale: Array = eqx.field(converter=jnp.asarray, default=1.0)
     vent_scale: Array | None = eqx.field(default=None, converter=_optional_array)
     saturation_pa: Array | None = eqx.field(default=None, converter=_optional_array)
+    vent_saturation_pa: Array | None = eqx.field(default=None, converter=_optional_array)
 
 
 #: Pressure difference ``P - Pdes`` over which the fill/vent factor blends, Pa (0.02 bar):
@@ -91,22 +96,30 @@ def directional_frequency(wn_rad_s: ArrayLike, pressure_pa: ArrayLike,
     wn = jnp.asarray(wn_rad_s)
     if v.vent_scale is None:
         return wn
-    w = jax.nn.sigmoid((jnp.asarray(pressure_pa) - pressure_des_pa) / VENT_BLEND_PA)
-    return wn * (1.0 + (v.vent_scale - 1.0) * w)
+    return wn * (1.0 + (v.vent_scale - 1.0) * _venting(pressure_pa, pressure_des_pa))
+
+
+def _venting(pressure_pa: ArrayLike, pressure_des_pa: ArrayLike) -> Array:
+    """Weight of the venting side, ``sigmoid((P - Pdes) / VENT_BLEND_PA)`` (1: venting)."""
+    return jax.nn.sigmoid((jnp.asarray(pressure_pa) - pressure_des_pa) / VENT_BLEND_PA)
 
 
 def pressure_acceleration(pressure_pa: ArrayLike, pressure_rate_pa_s: ArrayLike,
                           pressure_des_pa: ArrayLike, wn_rad_s: ArrayLike,
-                          saturation_pa: ArrayLike | None = None) -> Array:
+                          valve: ValveParams | None = None) -> Array:
     """Second derivative of the pressure (eq. 3.2), Pa/s^2.
 
-    ``ddP = wn^2 (Pdes - P) - 2 wn dP`` (critically damped, unit static gain); with a
-    ``saturation_pa`` ``S`` (:attr:`ValveParams.saturation_pa`) the error is
-    ``S tanh((Pdes - P) / S)``: the same response to errors well below ``S``, a ramp of at
-    most ``wn S / 2`` Pa/s towards a far one. The one place of eq. 3.2.
+    ``ddP = wn^2 (Pdes - P) - 2 wn dP`` (critically damped, unit static gain); with the
+    ``valve``'s saturation ``S`` (:attr:`ValveParams.saturation_pa`, and its venting
+    ``vent_saturation_pa``) the error is ``S tanh((Pdes - P) / S)``: the same response to
+    errors well below ``S``, a ramp of at most ``wn S / 2`` Pa/s towards a far one. ``valve``
+    None or without a saturation: the linear eq. 3.2. The one place of eq. 3.2.
     """
     wn = jnp.asarray(wn_rad_s)
     error = jnp.asarray(pressure_des_pa) - pressure_pa
-    if saturation_pa is not None:
-        error = saturation_pa * jnp.tanh(error / saturation_pa)
+    if valve is not None and valve.saturation_pa is not None:
+        s = valve.saturation_pa
+        if valve.vent_saturation_pa is not None:
+            s = s + (valve.vent_saturation_pa - s) * _venting(pressure_pa, pressure_des_pa)
+        error = s * jnp.tanh(error / s)
     return wn**2 * error - 2.0 * wn * pressure_rate_pa_s
