@@ -2,8 +2,10 @@
 
 Each muscle's pressure follows a critically damped second-order response to the commanded
 pressure (thesis eq. 3.2) with a natural frequency inversely proportional to the muscle volume
-(eq. 3.3): large muscles fill slowly. Pressures in Pa. The command word and the current
-in mA of the I/O module live in :mod:`artmuscle.io.codec`.
+(eq. 3.3): large muscles fill slowly. Options of the one law, off by default (the thesis's
+model): a fill/vent factor on ``wn`` and a smooth saturation of the pressure error (a
+limited flow: large steps ramp). Pressures in Pa. The command word and the current in mA of
+the I/O module live in :mod:`artmuscle.io.codec`.
 """
 
 from __future__ import annotations
