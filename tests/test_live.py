@@ -56,17 +56,21 @@ def test_run_live_streams_while_it_runs(tmp_path, monkeypatch):
     from artmuscle.io import live
 
     monkeypatch.setattr(live, "DEFAULT_PORT", 0)  # any free port: tests run side by side
-    module = SimulatedModule(load_robot("thesis_arm_2dof"), "127.0.0.1", 0).start()
+    # lockstep: the loop ticks on each frame of the module, which serves from a thread of this
+    # process; on the clock, a loaded CI machine once starved that thread of every frame
+    # for the whole run (no_feedback), which is not what this test is about
+    module = SimulatedModule(load_robot("thesis_arm_2dof"), "127.0.0.1", 0,
+                             lockstep=True).start()
     try:
         r = CliRunner().invoke(app, ["run", "--device", "{}:{}".format(*module.address),
                                      "--period-ms", "10", "--duration-s", "0.5", "--live",
-                                     "--json"])
+                                     "--lockstep", "--json"])
     finally:
         module.stop()
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["log"] is None and doc["log_complete"] is None
-    # the loop ran its whole 0.5 s (50 ticks made or skipped as a whole period late: the
-    # count made depends on the machine's load, a skipped tick is a missed deadline)
-    assert doc["stop_reason"] == "completed" and doc["ok"] and doc["ticks"] > 0
-    assert doc["ticks"] + doc["missed_deadlines"] >= 50
+    # the loop ran its whole 0.5 s: 50 ticks, each on a frame (the first on the reply to
+    # the initialisation, which is not counted as a frame)
+    assert doc["stop_reason"] == "completed" and doc["ok"]
+    assert doc["ticks"] == 50 and doc["frames_received"] >= 49

@@ -235,13 +235,11 @@ class ValveConfig(_Strict):
                     "(identified; absent: the thesis's one wn both ways)")
     saturation_bar: float | None = Field(
         default=None, gt=0.0, le=20.0,
-        description="size at which the converter's pressure error saturates, bar: a large "
-                    "step ramps at up to wn S / 2 while a small one keeps eq. 3.2's response "
-                    "(identified; absent: the thesis's linear eq. 3.2)")
+        description="the converter's pressure-error saturation S, bar: large steps ramp at up "
+                    "to wn S / 2 (identified; absent: the thesis's linear eq. 3.2)")
     vent_saturation_bar: float | None = Field(
         default=None, gt=0.0, le=20.0,
-        description="the same saturation while a muscle vents (P > Pdes), bar; needs "
-                    "saturation_bar (identified; absent: saturation_bar both ways)")
+        description="the same while a muscle vents (P > Pdes); needs saturation_bar (identified)")
     delay_s: float = Field(default=0.0, ge=0.0, le=MAX_DELAY_S,
                            description="pure delay of the commands of this valve set, s "
                                        "(identified; 0: none)")
@@ -249,8 +247,7 @@ class ValveConfig(_Strict):
     @model_validator(mode="after")
     def _vent_saturation_needs_saturation(self) -> ValveConfig:
         if self.vent_saturation_bar is not None and self.saturation_bar is None:
-            raise ValueError("vent_saturation_bar needs saturation_bar (the filling side's "
-                             "saturation, bar, in (0, 20])")
+            raise ValueError("vent_saturation_bar needs saturation_bar, in (0, 20] bar")
         return self
 
 
