@@ -28,6 +28,9 @@ from artmuscle.identify.params import EPS0_MAX_FRACTION, JOINT_FIELD_KINDS
 from artmuscle.model.muscle import eps_max
 from artmuscle.units import PA_PER_BAR
 
+#: The valve's saturations as fitted (Pa) and their fields of ``[valve]`` (bar).
+_SATURATION_FIELDS = {"valve.saturation_pa": "saturation_bar",
+                      "valve.vent_saturation_pa": "vent_saturation_bar"}
 HYSTERESIS_CAVEAT = (
     "The identified model has no hysteresis: real McKibben joints settle a few hundredths of "
     "a radian apart for the same pressure pair depending on the direction of approach (dry "
@@ -133,9 +136,8 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
         if spec.kind == "valve.vent_scale":
             data["valve"]["vent_scale"] = v
             continue
-        if spec.kind in ("valve.saturation_pa", "valve.vent_saturation_pa"):
-            data["valve"][spec.kind.removeprefix("valve.").replace("_pa", "_bar")] = \
-                v / PA_PER_BAR
+        if spec.kind in _SATURATION_FIELDS:
+            data["valve"][_SATURATION_FIELDS[spec.kind]] = v / PA_PER_BAR
             continue
         joint = data["joints"][spec.joint]
         if spec.kind == "antagonist_flow_scale":
