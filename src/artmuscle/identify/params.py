@@ -62,8 +62,9 @@ HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
                     "hysteresis.yield_contraction")
 #: Options of the braid element: free only when named (not in its default free set).
 STRIBECK_KINDS = ("hysteresis.stribeck_ratio", "hysteresis.stribeck_rate_1_s")
-#: Options of the valve (a factor on its ``wn`` venting, its error saturations).
-VALVE_OPTION_KINDS = ("valve.vent_scale", "valve.saturation_pa", "valve.vent_saturation_pa")
+#: The valve's error saturations (filling, venting) and its options (with the fill/vent factor).
+SATURATION_KINDS = ("valve.saturation_pa", "valve.vent_saturation_pa")
+VALVE_OPTION_KINDS = ("valve.vent_scale", *SATURATION_KINDS)
 GLOBAL_KINDS = ("valve.flow_constant_m3_s", "valve.constant_wn_rad_s", *VALVE_OPTION_KINDS,
                 "delay_s", *HYSTERESIS_KINDS, *STRIBECK_KINDS)
 #: The default free set of a joint (the valve and delay are added once).
@@ -149,7 +150,7 @@ def _base_value(arm: Arm, kind: str, j: int, moving: tuple[int, ...]) -> float:
         return arm.valve.flow_constant_cm3_s * 1.0e-6
     if kind == "valve.vent_scale":
         return 1.0 if arm.valve.vent_scale is None else float(arm.valve.vent_scale)
-    if kind in ("valve.saturation_pa", "valve.vent_saturation_pa"):
+    if kind in SATURATION_KINDS:
         sat = getattr(arm.valve, kind.removeprefix("valve."))
         if sat is None and kind == "valve.vent_saturation_pa":  # starts symmetric
             sat = arm.valve.saturation_pa
@@ -198,7 +199,7 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.5, 2000.0
     if kind == "valve.vent_scale":
         return 0.1, 10.0
-    if kind in ("valve.saturation_pa", "valve.vent_saturation_pa"):
+    if kind in SATURATION_KINDS:
         return 5.0e3, 2.0e6
     if kind == "delay_s":
         return 0.0, 0.25

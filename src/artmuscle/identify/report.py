@@ -24,13 +24,13 @@ import numpy as np
 
 from artmuscle.config.schema import RobotConfig, parse_robot
 from artmuscle.identify.fit import FileResult, Identification
-from artmuscle.identify.params import EPS0_MAX_FRACTION, JOINT_FIELD_KINDS
+from artmuscle.identify.params import EPS0_MAX_FRACTION, JOINT_FIELD_KINDS, SATURATION_KINDS
 from artmuscle.model.muscle import eps_max
 from artmuscle.units import PA_PER_BAR
 
 #: The valve's saturations as fitted (Pa) and their fields of ``[valve]`` (bar).
-_SATURATION_FIELDS = {"valve.saturation_pa": "saturation_bar",
-                      "valve.vent_saturation_pa": "vent_saturation_bar"}
+_SATURATION_FIELDS = dict(zip(SATURATION_KINDS, ("saturation_bar", "vent_saturation_bar"),
+                              strict=True))
 HYSTERESIS_CAVEAT = (
     "The identified model has no hysteresis: real McKibben joints settle a few hundredths of "
     "a radian apart for the same pressure pair depending on the direction of approach (dry "
