@@ -4,7 +4,6 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from artmuscle.config import embedded_robots, load_robot, robot_config
@@ -48,8 +47,6 @@ def write_modified(tmp_path: Path, old: str, new: str) -> Path:
         ("k = 1.1\n", "", "joints[0].muscle.k: missing required field"),
         ("pulley_radius_m = 0.009", "pulley_radius_m = 0", "greater than 0"),
         ("limits_deg = [-28.5, 114.6]", "limits_deg = [114.6, -28.5]", "lower < upper"),
-        ("damping_nms_rad = 0.8", "damping_nms_rad = 0.8\nspring_stiffness_nm_rad = -1.0",
-         "joints[1].spring_stiffness_nm_rad"),
     ],
 )
 def test_bad_configs_name_the_field(tmp_path, old, new, needle):
@@ -137,16 +134,3 @@ def test_messages_give_the_allowed_range(tmp_path):
     path = write_modified(tmp_path, "limits_deg = [-28.5, 114.6]", "limits_deg = [-inf, 1.0]")
     with pytest.raises(ConfigError, match=r"limits_deg\[0\]: .*allowed \[-360, 360\]"):
         load_robot(path)
-
-
-def test_a_pair_spring_reads_in_si(tmp_path):
-    """``spring_stiffness_nm_rad`` as written, ``spring_rest_deg`` in radians inside; absent,
-    both are 0 (the thesis robots)."""
-    path = write_modified(tmp_path, "damping_nms_rad = 0.8",
-                          "damping_nms_rad = 0.8\nspring_stiffness_nm_rad = 4.0\n"
-                          "spring_rest_deg = 30.0")
-    jp = load_robot(path).joints
-    np.testing.assert_allclose(jp.spring_stiffness_nm_rad, [0.0, 4.0])
-    np.testing.assert_allclose(jp.spring_rest_rad, [0.0, np.pi / 6])
-    np.testing.assert_array_equal(load_robot("thesis_arm_2dof").joints.spring_stiffness_nm_rad,
-                                  [0.0, 0.0])

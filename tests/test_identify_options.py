@@ -203,14 +203,13 @@ def test_a_rest_contraction_stays_below_eps_max_of_the_fitted_k():
 def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
     """``identify`` fits the options on an up step of the real elbow and writes them
     (``[valve] vent_scale``, ``flow_scale``, ``saturation_bar``, ``[hysteresis] stribeck_*``,
-    the braid angle, the pulley's slope, the pair's spring (started off zero by its bounds),
-    per-muscle ``k``); ``predict`` with the written robot
+    the braid angle, the pulley's slope, per-muscle ``k``); ``predict`` with the written robot
     gives the fit's fit percent."""
     win = f"{LAB_PRES4}@27.6:32.1"
     free = ("damping_nms_rad,eps0_antagonist,angle_offset_rad=-1.5:1.5,k_agonist=0.5:2,"
             "braid_angle_rad,antagonist_flow_scale,valve.vent_scale,valve.saturation_pa,"
             "valve.vent_saturation_pa,pulley_radius_slope_m_rad,hysteresis.stribeck_ratio,"
-            "hysteresis.stribeck_rate_1_s,spring_stiffness_nm_rad=0.5:20")
+            "hysteresis.stribeck_rate_1_s")
     runner = CliRunner()
     out = tmp_path / "fit"
     r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--free", free,
@@ -235,8 +234,6 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
             ident[f"valve.{field}"]["value"])
     assert float(arm.joints.pulley_radius_slope_m_rad[1]) == pytest.approx(
         ident["elbow.pulley_radius_slope_m_rad"]["value"], abs=1e-12)
-    spring = ident["elbow.spring_stiffness_nm_rad"]["value"]
-    assert spring >= 0.5 and float(arm.joints.spring_stiffness_nm_rad[1]) == pytest.approx(spring)
     assert pred["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)
 
 

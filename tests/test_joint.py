@@ -11,10 +11,6 @@ from artmuscle.model import joint
 
 ARM = load_robot("thesis_arm_2dof")
 JP = ARM.joints
-#: The same pairs with an elastic torque -Ks (q - qs) (the rubber's), Ks 2 and 4 N m/rad.
-SPRUNG = eqx.tree_at(lambda j: (j.spring_stiffness_nm_rad, j.spring_rest_rad), JP,
-                     (jnp.array([2.0, 4.0]), jnp.array([0.1, -0.2])))
-PAIRS = pytest.mark.parametrize("jp_all", [JP, SPRUNG], ids=["thesis", "spring"])
 
 
 def take(jp, i):
@@ -26,10 +22,9 @@ def test_k3_sanity_values():
     np.testing.assert_allclose(c.k3 * 1e5, [0.794, 1.50], rtol=5e-3)
 
 
-@PAIRS
 @pytest.mark.parametrize("q", [-0.3, 0.0, 0.4, 1.0])
-def test_full_law_stiffness_matches_finite_difference(q, jp_all):
-    jp = take(jp_all, 1)
+def test_full_law_stiffness_matches_finite_difference(q):
+    jp = take(JP, 1)
     p1, p2 = 2.5e5, 1.5e5
     h = 1e-6
     fd = -(joint.muscle_torque(q + h, p1, p2, jp) - joint.muscle_torque(q - h, p1, p2, jp)) / (
@@ -37,9 +32,8 @@ def test_full_law_stiffness_matches_finite_difference(q, jp_all):
     assert float(joint.stiffness(q, p1, p2, jp)) == pytest.approx(float(fd), rel=1e-6)
 
 
-@PAIRS
-def test_linearised_stiffness_matches_finite_difference_of_linear_torque(jp_all):
-    c = joint.linear_coefficients(jp_all, 2e5, 2e5)
+def test_linearised_stiffness_matches_finite_difference_of_linear_torque():
+    c = joint.linear_coefficients(JP, 2e5, 2e5)
     dp1, dp2 = jnp.array([0.3e5, -0.2e5]), jnp.array([-0.3e5, 0.1e5])
     h = 1e-6
     q = jnp.array([0.2, 0.5])
@@ -65,9 +59,8 @@ def test_linearisation_error_is_second_order():
     assert jnp.all(ratio > 3.9)
 
 
-@PAIRS
-def test_linear_equilibrium_zeroes_the_static_linear_torque(jp_all):
-    c = joint.linear_coefficients(jp_all, 2.2e5, 1.8e5)
+def test_linear_equilibrium_zeroes_the_static_linear_torque():
+    c = joint.linear_coefficients(JP, 2.2e5, 1.8e5)
     q_eq = joint.linear_equilibrium(0.4e5, -0.3e5, c)
     np.testing.assert_allclose(joint.linear_torque(q_eq, 0.0, 0.4e5, -0.3e5, c), 0.0,
                                atol=1e-10)
@@ -93,19 +86,18 @@ def test_symmetric_joint_inverse_and_limits():
     assert float(joint.symmetric_max_torque(q_range, sj)) == pytest.approx(0.0, abs=1e-9)
 
 
-@PAIRS
 @pytest.mark.parametrize("mode", ["sum", "stiffness"])
-def test_inverse_statics_reproduces_torque_and_condition(mode, jp_all):
+def test_inverse_statics_reproduces_torque_and_condition(mode):
     q = jnp.array([0.3, 0.8])
     tau = jnp.array([4.0, -2.0])
     if mode == "sum":
-        p1, p2 = joint.inverse_statics(q, tau, jp_all, pressure_sum_pa=jnp.array([3e5, 4e5]))
+        p1, p2 = joint.inverse_statics(q, tau, JP, pressure_sum_pa=jnp.array([3e5, 4e5]))
         np.testing.assert_allclose(p1 + p2, [3e5, 4e5])
     else:
-        sig = jnp.array([3.0, 5.0]) + jp_all.spring_stiffness_nm_rad  # the muscles' part feasible
-        p1, p2 = joint.inverse_statics(q, tau, jp_all, stiffness_nm_rad=sig)
-        np.testing.assert_allclose(joint.stiffness(q, p1, p2, jp_all), sig, rtol=1e-9)
-    np.testing.assert_allclose(joint.muscle_torque(q, p1, p2, jp_all), tau, rtol=1e-9)
+        sig = jnp.array([3.0, 5.0])
+        p1, p2 = joint.inverse_statics(q, tau, JP, stiffness_nm_rad=sig)
+        np.testing.assert_allclose(joint.stiffness(q, p1, p2, JP), sig, rtol=1e-9)
+    np.testing.assert_allclose(joint.muscle_torque(q, p1, p2, JP), tau, rtol=1e-9)
 
 
 def test_input_maps_roundtrip_and_bounds():
@@ -141,21 +133,3 @@ def test_angle_dependent_pulley_is_conservative():
     for q in (0.0, 0.5, 1.0):
         assert float(joint.muscle_torque(q, p1, p2, jp)) == pytest.approx(
             float(jax.grad(work)(q)), rel=1e-9)
-
-
-def test_the_pair_spring_is_its_torque_and_stiffness_and_nothing_else():
-    """``-Ks (q - qs)`` on top of the muscles' torque, ``Ks`` on top of their stiffness, in the
-    full and the linearised law alike; the muscles' forces are the same."""
-    q, p1, p2 = jnp.array([0.3, -0.5]), jnp.array([2.5e5, 1.0e5]), jnp.array([1.5e5, 3.0e5])
-    ks, qs = SPRUNG.spring_stiffness_nm_rad, SPRUNG.spring_rest_rad
-    np.testing.assert_allclose(joint.muscle_torque(q, p1, p2, SPRUNG)
-                               - joint.muscle_torque(q, p1, p2, JP), -ks * (q - qs), rtol=1e-12)
-    np.testing.assert_allclose(joint.stiffness(q, p1, p2, SPRUNG)
-                               - joint.stiffness(q, p1, p2, JP), ks, rtol=1e-9)
-    forces = joint.muscle_forces(q, p1, p2, SPRUNG), joint.muscle_forces(q, p1, p2, JP)
-    for a, b in zip(*forces, strict=True):
-        np.testing.assert_array_equal(a, b)
-    c, c0 = joint.linear_coefficients(SPRUNG, 2e5, 2e5), joint.linear_coefficients(JP, 2e5, 2e5)
-    np.testing.assert_allclose(joint.linear_torque(q, 0.0, 1e4, -1e4, c)
-                               - joint.linear_torque(q, 0.0, 1e4, -1e4, c0), -ks * (q - qs),
-                               rtol=1e-9)

@@ -156,9 +156,6 @@ class JointConfig(_Strict):
     damping_nms_rad: float = Field(default=0.0, ge=0.0, le=1000.0)
     coulomb_friction_nm: float = Field(default=0.0, ge=0.0, le=1000.0)
     coulomb_velocity_rad_s: float = Field(default=0.02, gt=0.0, le=10.0)
-    spring_stiffness_nm_rad: float = Field(default=0.0, ge=0.0, le=1000.0, description=(
-        "the pair's elastic torque -Ks (q - qs), independent of the pressures; 0: none"))
-    spring_rest_deg: float = Field(default=0.0, ge=-MAX_LIMIT_DEG, le=MAX_LIMIT_DEG)
     limits_deg: Annotated[list[Annotated[float, Field(ge=-MAX_LIMIT_DEG, le=MAX_LIMIT_DEG)]],
                           Field(min_length=2, max_length=2)]
     eps0_agonist: RestContraction = Field(
@@ -462,12 +459,14 @@ def to_arm(cfg: RobotConfig) -> Arm:
         gravity_m_s2=(0.0, 0.0, -cfg.gravity_m_s2))
     joints = JointParams(
         agonist=muscles("agonist"), antagonist=muscles("antagonist"),
+        pulley_radius_m=[j.pulley_radius_m for j in js],
+        pulley_radius_slope_m_rad=[j.pulley_radius_slope_m_rad for j in js],
         eps0_agonist=[j.eps0("agonist") for j in js],
         eps0_antagonist=[j.eps0("antagonist") for j in js],
-        spring_rest_rad=[np.deg2rad(j.spring_rest_deg) for j in js],
-        volume_law=cfg.volume_laws(), **{f: [getattr(j, f) for j in js] for f in (
-            "pulley_radius_m", "pulley_radius_slope_m_rad", "damping_nms_rad",
-            "coulomb_friction_nm", "coulomb_velocity_rad_s", "spring_stiffness_nm_rad")})
+        damping_nms_rad=[j.damping_nms_rad for j in js],
+        coulomb_friction_nm=[j.coulomb_friction_nm for j in js],
+        coulomb_velocity_rad_s=[j.coulomb_velocity_rad_s for j in js],
+        volume_law=cfg.volume_laws())
     lo_bar, hi_bar = cfg.muscle_pressure_bounds_bar()
     per_muscle = len(set(lo_bar)) > 1 or len(set(hi_bar)) > 1
     arm = Arm(

@@ -11,7 +11,6 @@ kind                           meaning (model term)                             
 ``damping_nms_rad``            joint viscous friction ``fv`` (5.1; K4 of 3.20)        N m s/rad
 ``coulomb_friction_nm``        dry friction ``Tc tanh(dq / vc)`` (smoothed)           N m
 ``pulley_radius_slope_m_rad``  ``R1`` of the moment arm ``R(q) = R0 + R1 q``          m/rad
-``spring_stiffness_nm_rad``    ``Ks`` of the pair's elastic torque ``-Ks (q - qs)``   N m/rad
 ``inertia_scale``              factor on the link's inertia tensor about its COM      1
 ``com_scale``                  factor on the link's centre-of-mass offset             1
 ``eps0_agonist``               rest contraction of the agonist ``eps10`` (3.2.4)      1
@@ -56,7 +55,7 @@ from artmuscle.model.muscle import eps_max
 #: Joint kinds that are a field of :class:`~artmuscle.model.joint.JointParams` and of the
 #: description's ``[[joints]]`` of the same name (one value per joint).
 JOINT_FIELD_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "eps0_agonist",
-                     "eps0_antagonist", "pulley_radius_slope_m_rad", "spring_stiffness_nm_rad")
+                     "eps0_antagonist", "pulley_radius_slope_m_rad")
 JOINT_KINDS = (*JOINT_FIELD_KINDS, "inertia_scale", "com_scale", "k", "k_agonist",
                "k_antagonist", "angle_offset_rad", "braid_angle_rad", "antagonist_flow_scale")
 HYSTERESIS_KINDS = ("hysteresis.dry_force_n", "hysteresis.force_per_pa",
@@ -73,7 +72,7 @@ DEFAULT_JOINT_KINDS = ("damping_nms_rad", "coulomb_friction_nm", "inertia_scale"
                        "eps0_agonist", "eps0_antagonist", "k", "angle_offset_rad")
 #: Typical magnitude (theta scale) of parameters that may start at zero.
 _TYPICAL = {"damping_nms_rad": 0.5, "coulomb_friction_nm": 0.2, "angle_offset_rad": 0.02,
-            "pulley_radius_slope_m_rad": 1.0e-3, "spring_stiffness_nm_rad": 1.0,
+            "pulley_radius_slope_m_rad": 1.0e-3,
             "delay_s": 0.02, "eps0_agonist": 0.05, "eps0_antagonist": 0.05,
             "hysteresis.dry_force_n": 5.0, "hysteresis.force_per_pa": 3.0e-5}
 #: A fitted rest contraction stays below this fraction of its muscle's ``eps_max`` (the
@@ -178,8 +177,6 @@ def _default_bounds(arm: Arm, kind: str, j: int, start: float) -> tuple[float, f
         return 0.0, max(10.0 * start, 5.0)
     if kind == "coulomb_friction_nm":
         return 0.0, max(10.0 * start, 3.0)
-    if kind == "spring_stiffness_nm_rad":
-        return 0.0, max(10.0 * start, 20.0)
     if kind in ("inertia_scale", "com_scale"):
         return 0.2, 5.0
     if kind == "pulley_radius_slope_m_rad":  # R(q) within R0 / 2 .. 3 R0 / 2 over +-2 rad

@@ -198,7 +198,7 @@ class Arm(eqx.Module):
             return joint_mod.muscle_torque(q, pairs[..., 0], pairs[..., 1], self.joints)
         f = self.muscle_forces(q, pressures_pa, braid_z, dq)
         f = f.reshape(*f.shape[:-1], -1, 2)
-        return joint_mod.pair_torque(q, f[..., 0], f[..., 1], self.joints)
+        return joint_mod.moment_arm(q, self.joints) * (f[..., 0] - f[..., 1])
 
     def contraction_rates(self, q: Array, dq: Array) -> Array:
         """``deps/dt`` of every muscle ``(2n,)``, 1/s, ordered like the pressures."""

@@ -49,9 +49,6 @@ class JointParams(eqx.Module):
         coulomb_friction_nm: dry (Coulomb) friction torque, N m (0 in the thesis model), applied
             smoothly as ``Tc tanh(dq / coulomb_velocity_rad_s)`` so that it stays differentiable.
         coulomb_velocity_rad_s: velocity scale of that smoothing, rad/s.
-        spring_stiffness_nm_rad: ``Ks`` of the pair's elastic torque ``-Ks (q - qs)`` (the
-            rubber's, independent of the pressures), N m/rad; 0 in the thesis model.
-        spring_rest_rad: ``qs``, the angle where that torque is zero, rad.
         volume_law: the muscle volume law of each joint (static; one name of
             :data:`~artmuscle.model.muscle.VOLUME_LAWS` for all joints, or a tuple with one per
             joint): ``eq_3_5`` (thesis, default) or ``author_code`` (MODEL.md section 9).
@@ -66,8 +63,6 @@ class JointParams(eqx.Module):
     damping_nms_rad: Array
     coulomb_friction_nm: Array
     coulomb_velocity_rad_s: Array
-    spring_stiffness_nm_rad: Array
-    spring_rest_rad: Array
     volume_law: str | tuple[str, ...] = eqx.field(static=True)
 
     def __init__(self, agonist: MuscleParams, antagonist: MuscleParams,
@@ -75,7 +70,6 @@ class JointParams(eqx.Module):
                  eps0_agonist: ArrayLike = 0.1, eps0_antagonist: ArrayLike = 0.1,
                  damping_nms_rad: ArrayLike = 0.0, coulomb_friction_nm: ArrayLike = 0.0,
                  coulomb_velocity_rad_s: ArrayLike = 0.02,
-                 spring_stiffness_nm_rad: ArrayLike = 0.0, spring_rest_rad: ArrayLike = 0.0,
                  volume_law: str | tuple[str, ...] = "eq_3_5"):
         laws = (volume_law,) if isinstance(volume_law, str) else tuple(volume_law)
         bad = [law for law in laws if law not in VOLUME_LAWS]
@@ -93,8 +87,6 @@ class JointParams(eqx.Module):
         self.damping_nms_rad = float_array(damping_nms_rad)
         self.coulomb_friction_nm = float_array(coulomb_friction_nm)
         self.coulomb_velocity_rad_s = float_array(coulomb_velocity_rad_s)
-        self.spring_stiffness_nm_rad = float_array(spring_stiffness_nm_rad)
-        self.spring_rest_rad = float_array(spring_rest_rad)
 
 
 # ----------------------------------------------------------------------------- generic case
@@ -156,22 +148,9 @@ def muscle_forces(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike,
     return tondu_force(eps1, p1_pa, jp.agonist), tondu_force(eps2, p2_pa, jp.antagonist)
 
 
-def spring_torque(q_rad: ArrayLike, jp: JointParams) -> Array:
-    """The pair's elastic torque ``-Ks (q - qs)``, N m (0 without a spring)."""
-    return -jp.spring_stiffness_nm_rad * (jnp.asarray(q_rad) - jp.spring_rest_rad)
-
-
-def pair_torque(q_rad: ArrayLike, f1_n: ArrayLike, f2_n: ArrayLike, jp: JointParams) -> Array:
-    """Joint torque of the pair for muscle forces ``F1, F2`` (N): ``R(q) [F1 - F2]`` (thesis
-    eq. 3.19) plus the pair's elastic torque (:func:`spring_torque`), N m. The one place of
-    the law."""
-    return moment_arm(q_rad, jp) * (jnp.asarray(f1_n) - f2_n) + spring_torque(q_rad, jp)
-
-
 def muscle_torque(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike,
                   jp: JointParams) -> Array:
-    """Joint torque of the pair at pressures ``P1, P2`` (:func:`pair_torque` of the Tondu
-    forces), N m.
+    """Joint torque of the pair, ``T = R(q) [F1 - F2]`` (thesis eq. 3.19), N m.
 
     Args:
         q_rad: joint angle(s), rad.
@@ -179,7 +158,7 @@ def muscle_torque(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike,
         jp: joint parameters.
     """
     f1, f2 = muscle_forces(q_rad, p1_pa, p2_pa, jp)
-    return pair_torque(q_rad, f1, f2, jp)
+    return moment_arm(q_rad, jp) * (f1 - f2)
 
 
 def stiffness(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike, jp: JointParams) -> Array:
@@ -191,8 +170,7 @@ def stiffness(q_rad: ArrayLike, p1_pa: ArrayLike, p2_pa: ArrayLike, jp: JointPar
 
 
 def torque_per_pa(q_rad: ArrayLike, jp: JointParams) -> tuple[Array, Array]:
-    """``(R f1, R f2)`` with ``T = P1 R f1 - P2 R f2 - Ks (q - qs)``: the torque is affine in
-    the pressures (linear without a spring).
+    """``(R f1, R f2)`` with ``T = P1 R f1 - P2 R f2``: the torque is linear in the pressures.
 
     Returns N m / Pa for each muscle (both non-negative).
     """
@@ -206,11 +184,11 @@ def inverse_statics(q_rad: ArrayLike, torque_nm: ArrayLike, jp: JointParams, *,
                     stiffness_nm_rad: ArrayLike | None = None) -> tuple[Array, Array]:
     """Pressures that make the pair produce ``torque_nm`` at ``q_rad`` (full Tondu law).
 
-    The torque is affine in the pressures, ``T = P1 R f1(eps1) - P2 R f2(eps2) - Ks (q -
-    qs)``, so with one more linear condition the pressures follow in closed form:
+    The torque is linear in the pressures, ``T = P1 R f1(eps1) - P2 R f2(eps2)``, so with one
+    more linear condition the pressures follow in closed form:
 
     - ``pressure_sum_pa`` = ``P1 + P2`` (Case I, or a chosen co-contraction), or
-    - ``stiffness_nm_rad`` = ``-dT/dq`` (full law, the spring's ``Ks`` included).
+    - ``stiffness_nm_rad`` = ``-dT/dq`` (full law), also linear in the pressures.
 
     The result is not clipped: check it against the pressure bounds (negative or too-high
     values mean the request is infeasible at this angle).
@@ -222,7 +200,7 @@ def inverse_statics(q_rad: ArrayLike, torque_nm: ArrayLike, jp: JointParams, *,
         raise TypeError("inverse_statics: give exactly one of pressure_sum_pa, stiffness_nm_rad")
     q = float_array(q_rad)
     c1, c2 = torque_per_pa(q, jp)
-    tau = jnp.asarray(torque_nm) - spring_torque(q, jp)  # what the muscles must make
+    tau = jnp.asarray(torque_nm)
     if pressure_sum_pa is not None:
         s = jnp.asarray(pressure_sum_pa)
         p1 = (tau + s * c2) / (c1 + c2)
@@ -232,7 +210,7 @@ def inverse_statics(q_rad: ArrayLike, torque_nm: ArrayLike, jp: JointParams, *,
     _, dc1 = jax.jvp(lambda qq: torque_per_pa(qq, jp)[0], (q,), (ones,))
     _, dc2 = jax.jvp(lambda qq: torque_per_pa(qq, jp)[1], (q,), (ones,))
     g1, g2 = -dc1, dc2
-    sig = jnp.asarray(stiffness_nm_rad) - jp.spring_stiffness_nm_rad
+    sig = jnp.asarray(stiffness_nm_rad)
     det = c1 * g2 + c2 * g1
     p1 = (tau * g2 + c2 * sig) / det
     p2 = (c1 * sig - g1 * tau) / det
@@ -245,9 +223,9 @@ def inverse_statics(q_rad: ArrayLike, torque_nm: ArrayLike, jp: JointParams, *,
 class LinearCoefficients(eqx.Module):
     """Coefficients of the linearised torque (thesis eq. 3.20), SI units (pressures in Pa).
 
-    ``T = K1 dP1 - K2 dP2 - K3 (P1 + P2) q - K4 dq + K5 - K6 q`` with ``P_i = P_i0 + dP_i``.
-    K1, K2: N m/Pa; K3: N m/(rad Pa); K4: N m s/rad; K5: N m; K6: the pair's spring ``Ks``
-    (0 in the thesis), N m/rad. Also the operating point ``p10_pa, p20_pa``.
+    ``T = K1 dP1 - K2 dP2 - K3 (P1 + P2) q - K4 dq + K5`` with ``P_i = P_i0 + dP_i``.
+    K1, K2: N m/Pa; K3: N m/(rad Pa); K4: N m s/rad; K5: N m. Also the operating point
+    ``p10_pa, p20_pa``.
     """
 
     k1: Array
@@ -255,19 +233,17 @@ class LinearCoefficients(eqx.Module):
     k3: Array
     k4: Array
     k5: Array
-    k6: Array
     p10_pa: Array
     p20_pa: Array
 
 
 def linear_coefficients(jp: JointParams, p10_pa: ArrayLike = 0.0,
                         p20_pa: ArrayLike = 0.0) -> LinearCoefficients:
-    """K1..K6 of eq. 3.20 at the operating pressures ``P10, P20`` (Pa), neglecting eps^2.
+    """K1..K5 of eq. 3.20 at the operating pressures ``P10, P20`` (Pa), neglecting eps^2.
 
     ``K1 = pi r0^2 R [a (1 - 2k eps10) - b]``, ``K2`` likewise with ``eps20``,
     ``K3 = 2 pi r0^2 R^2 k a / l0``, ``K5 = pi r0^2 R [(a - b)(P10 - P20) - 2ka (P10 eps10 -
-    P20 eps20)] + Ks qs``, ``K6 = Ks`` (the pair's spring, 0 in the thesis). ``K4`` is the
-    joint's identified viscous friction (table B.2) [choice]: the
+    P20 eps20)]``. ``K4`` is the joint's identified viscous friction (table B.2) [choice]: the
     thesis derives it from a muscle-level coefficient it never gives. The thesis assumes an
     identical pair; with different muscles K3 is the mean of the two muscles' coefficients and
     K5 uses each muscle's own constants. Uses ``R0`` (the pulley radius at ``q = 0``).
@@ -287,29 +263,27 @@ def linear_coefficients(jp: JointParams, p10_pa: ArrayLike = 0.0,
                 + 2 * area2 * r**2 * an.k * a2 / an.rest_length_m)
     k5 = r * (area1 * p10 * (a1 - b1 - 2 * ag.k * a1 * e10)
               - area2 * p20 * (a2 - b2 - 2 * an.k * a2 * e20))
-    ks = jp.spring_stiffness_nm_rad
-    return LinearCoefficients(k1=k1, k2=k2, k3=k3, k4=jp.damping_nms_rad,
-                              k5=k5 + ks * jp.spring_rest_rad, k6=ks, p10_pa=p10, p20_pa=p20)
+    return LinearCoefficients(k1=k1, k2=k2, k3=k3, k4=jp.damping_nms_rad, k5=k5,
+                              p10_pa=p10, p20_pa=p20)
 
 
 def linear_torque(q_rad: ArrayLike, dq_rad_s: ArrayLike, dp1_pa: ArrayLike, dp2_pa: ArrayLike,
                   c: LinearCoefficients) -> Array:
     """Linearised joint torque (eq. 3.20), N m; ``dP_i`` are deviations from ``P_i0``."""
     p_sum = c.p10_pa + dp1_pa + c.p20_pa + dp2_pa
-    return (c.k1 * dp1_pa - c.k2 * dp2_pa - (c.k3 * p_sum + c.k6) * q_rad - c.k4 * dq_rad_s
-            + c.k5)
+    return c.k1 * dp1_pa - c.k2 * dp2_pa - c.k3 * p_sum * q_rad - c.k4 * dq_rad_s + c.k5
 
 
 def linear_equilibrium(dp1_pa: ArrayLike, dp2_pa: ArrayLike, c: LinearCoefficients) -> Array:
     """Static equilibrium without gravity (eq. 3.21), rad:
-    ``q = (K1 dP1 - K2 dP2 + K5) / (K3 (P1 + P2) + K6)``."""
+    ``q = (K1 dP1 - K2 dP2 + K5) / (K3 (P1 + P2))``."""
     p_sum = c.p10_pa + dp1_pa + c.p20_pa + dp2_pa
-    return (c.k1 * dp1_pa - c.k2 * dp2_pa + c.k5) / (c.k3 * p_sum + c.k6)
+    return (c.k1 * dp1_pa - c.k2 * dp2_pa + c.k5) / (c.k3 * p_sum)
 
 
 def linear_stiffness(p1_pa: ArrayLike, p2_pa: ArrayLike, c: LinearCoefficients) -> Array:
-    """Stiffness of the linearised law (eq. 3.22), ``sigma = K3 (P1 + P2) + K6``, N m/rad."""
-    return c.k3 * (jnp.asarray(p1_pa) + p2_pa) + c.k6
+    """Stiffness of the linearised law (eq. 3.22), ``sigma = K3 (P1 + P2)``, N m/rad."""
+    return c.k3 * (jnp.asarray(p1_pa) + p2_pa)
 
 
 # ----------------------------------------------------------------------------- symmetric case
@@ -343,8 +317,7 @@ class SymmetricJoint(eqx.Module):
 
 
 def symmetric_joint(jp: JointParams, max_pressure_pa: float) -> SymmetricJoint:
-    """The symmetric normalised model of a (symmetric) pair, ``Fmax`` at ``max_pressure_pa``
-    (of the muscles alone: the pair's spring, if any, is not part of this model)."""
+    """The symmetric normalised model of a (symmetric) pair, ``Fmax`` at ``max_pressure_pa``."""
     from artmuscle.model.muscle import eps_max
 
     return SymmetricJoint(
