@@ -196,6 +196,28 @@ def test_round_trip_with_hysteresis_on_the_shared_logs(tmp_path):
                 "valve.flow_constant_m3_s,delay_s")
 
 
+def test_no_hysteresis_on_a_base_with_a_braid_writes_it_switched_off(tmp_path):
+    """``--no-hysteresis`` on ``thesis_arm_2dof_lab`` (which has a braid) fits without the
+    element, so the written robot has it switched off and ``predict`` gives the fit's numbers
+    (it used to keep the base's ``[hysteresis]`` on: 0.2-13 points apart on the lab's logs)."""
+    win = f"{LAB_PRES4}@27.6:32.1"
+    out = tmp_path / "fit"
+    runner = CliRunner()
+    r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--robot", "thesis_arm_2dof_lab",
+                             "--no-hysteresis", "--free", "damping_nms_rad,eps0_agonist",
+                             "--starts", "1", "--max-steps", "3", "--out", str(out), "--json"])
+    assert r1.exit_code == 0, r1.output
+    fit = _json(r1)
+    assert fit["hysteresis"] is False
+    assert load_robot("thesis_arm_2dof_lab").imperfections.braid is not None
+    arm = load_robot(out / "robot.toml")
+    assert arm.imperfections is None or arm.imperfections.braid is None
+    r2 = runner.invoke(app, ["predict", win, *ELBOW, *LAB_ARGS, "--robot", str(out / "robot.toml"),
+                             "--json"])
+    assert r2.exit_code == 0, r2.output
+    assert _json(r2)["fit_percent"][win] == pytest.approx(fit["fit_percent"][win], abs=0.01)
+
+
 # ----------------------------------------------------------------------------- bad input
 @pytest.fixture(scope="module")
 def lab_log(tmp_path_factory) -> Path:

@@ -168,8 +168,14 @@ def fitted_config(cfg: RobotConfig, res: Identification, name: str | None = None
                                               else [x * v for x in inertia])
         elif spec.kind == "com_scale":
             joint["link"]["com_m"] = [x * v for x in joint["link"]["com_m"]]
+    old = data.get("hysteresis")
     if res.structure.hysteresis:
-        data["hysteresis"] = hysteresis_section(res.model, data.get("hysteresis"))
+        data["hysteresis"] = hysteresis_section(res.model, old)
+    elif old and old.get("enabled", True):
+        # fitted without the base's braid (--no-hysteresis): written as fitted, switched off
+        data["hysteresis"] = {**old, "enabled": False}
+        notes.append("[hysteresis] enabled = false: fitted without the base robot's braid "
+                     "element (--no-hysteresis); its values are the base's, kept for reference.")
     data["notes"] = notes
     data["name"] = name or f"{cfg.name}_identified"
     parse_robot(_drop_none(data), "<fitted robot>")
