@@ -238,24 +238,31 @@ def test_round_trip_with_every_option_on_the_shared_log(tmp_path):
 
 
 # ----------------------------------------------------------------------------- candidates
-#: each candidate on the windows it was not trained on (docs/identification.md), fit %:
-#: pres2 up, pres2 down, pres4 up, pres4 down
-CANDIDATE_HELD_OUT = {"lab_elbow_stiction_robot.toml": (95.36, 94.49, 96.00, 92.82),
-                      "lab_elbow_saturation_robot.toml": (96.74, 93.92, 96.49, 93.01)}
-HELD_OUT_WINDOWS = ((SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"),
-                    (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"),
-                    (LAB_PRES4, "@27.6:32.1"), (LAB_PRES4, "@52.4:56.9"))
+#: the held-out windows of the candidates (docs/identification.md): the antagonistic steps
+#: pres2 up, pres2 down, pres4 up, pres4 down, and four co-contraction steps
+STEPS_HELD_OUT = ((SHARED / "simwithinitpres2step.csv.gz", "@183.3:187.8"),
+                  (SHARED / "simwithinitpres2step.csv.gz", "@237:241.5"),
+                  (LAB_PRES4, "@27.6:32.1"), (LAB_PRES4, "@52.4:56.9"))
+CO_CONTRACTION_HELD_OUT = ((SHARED / "compliancetestinitpres2step15.csv.gz", "@36.4:40.9"),
+                           (SHARED / "compliancetestinitpres2step15.csv.gz", "@65.9:70.4"),
+                           (SHARED / "compliancetestinitpres3step15.csv.gz", "@52.4:56.9"),
+                           (SHARED / "compliancetestinitpres3step15.csv.gz", "@85.8:90.3"))
+#: each candidate's fit % on the windows it was not trained on
+CANDIDATE_HELD_OUT = {
+    "lab_elbow_stiction_robot.toml": (STEPS_HELD_OUT, (95.36, 94.49, 96.00, 92.82)),
+    "lab_elbow_saturation_robot.toml": (STEPS_HELD_OUT, (96.74, 93.92, 96.49, 93.01)),
+    "lab_elbow_cocontraction_robot.toml": (STEPS_HELD_OUT + CO_CONTRACTION_HELD_OUT,
+                                           (90.72, 92.26, 91.86, 92.81,
+                                            80.21, 91.61, 94.32, 82.47)),
+}
 
 
-@pytest.mark.parametrize("log", [LAB_PRES4, SHARED / "simwithinitpres2step.csv.gz"],
-                         ids=["pres4", "pres2"])
 @pytest.mark.parametrize("candidate", sorted(CANDIDATE_HELD_OUT))
-def test_the_candidates_predict_their_held_out_windows_as_documented(candidate, log):
-    if not log.is_file():
+def test_the_candidates_predict_their_held_out_windows_as_documented(candidate):
+    windows, wants = CANDIDATE_HELD_OUT[candidate]
+    if not all(p.is_file() for p, _ in windows):
         pytest.skip("the shared lab elbow logs are not here")
-    cases = {f"{p}{w}": want for (p, w), want in zip(HELD_OUT_WINDOWS,
-                                                      CANDIDATE_HELD_OUT[candidate],
-                                                      strict=True) if p == log}
+    cases = {f"{p}{w}": want for (p, w), want in zip(windows, wants, strict=True)}
     r = CliRunner().invoke(app, ["predict", *cases, "--robot", str(DATA / candidate), *ELBOW,
                                  *LAB_ARGS, "--json"])
     assert r.exit_code == 0, r.output
