@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import artmuscle.config as config_pkg
 from artmuscle.cli import app
 from artmuscle.config import load_robot, robot_config
 from artmuscle.config.schema import parse_robot, to_arm
@@ -196,22 +197,39 @@ def test_round_trip_with_hysteresis_on_the_shared_logs(tmp_path):
                 "valve.flow_constant_m3_s,delay_s")
 
 
-def test_no_hysteresis_on_a_base_with_a_braid_writes_it_switched_off(tmp_path):
+LAB_TOML = Path(config_pkg.__file__).parent / "thesis_arm_2dof_lab.toml"
+
+
+@pytest.mark.parametrize("flag", ["--no-hysteresis", "--hysteresis"])
+def test_the_braid_is_written_as_it_was_fitted(tmp_path, flag):
     """``--no-hysteresis`` on ``thesis_arm_2dof_lab`` (which has a braid) fits without the
-    element, so the written robot has it switched off and ``predict`` gives the fit's numbers
-    (it used to keep the base's ``[hysteresis]`` on: 0.2-13 points apart on the lab's logs)."""
+    element: the written robot has it switched off. ``--hysteresis`` on the same robot with
+    its ``[hysteresis]`` switched off and Stribeck values in it fits a braid without them: the
+    written robot has none. Either way ``predict`` gives the fit's numbers (the written robot
+    used to keep the base's braid on, or its Stribeck values: 0.2-13 points apart on the lab's
+    logs)."""
+    robot = "thesis_arm_2dof_lab"
+    if flag == "--hysteresis":
+        text = LAB_TOML.read_text()
+        assert text.count("[hysteresis]\nenabled = true\n") == 1
+        robot = tmp_path / "braid_off.toml"
+        robot.write_text(text.replace("[hysteresis]\nenabled = true\n", "[hysteresis]\n"
+                                      "enabled = false\nstribeck_ratio = 40.0\n"
+                                      "stribeck_rate_1_s = 0.02\n"))
     win = f"{LAB_PRES4}@27.6:32.1"
     out = tmp_path / "fit"
     runner = CliRunner()
-    r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--robot", "thesis_arm_2dof_lab",
-                             "--no-hysteresis", "--free", "damping_nms_rad,eps0_agonist",
-                             "--starts", "1", "--max-steps", "3", "--out", str(out), "--json"])
+    r1 = runner.invoke(app, ["identify", win, *ELBOW, *LAB_ARGS, "--robot", str(robot), flag,
+                             "--free", "damping_nms_rad,eps0_agonist", "--starts", "1",
+                             "--max-steps", "3", "--out", str(out), "--json"])
     assert r1.exit_code == 0, r1.output
     fit = _json(r1)
-    assert fit["hysteresis"] is False
-    assert load_robot("thesis_arm_2dof_lab").imperfections.braid is not None
-    arm = load_robot(out / "robot.toml")
-    assert arm.imperfections is None or arm.imperfections.braid is None
+    assert fit["hysteresis"] is (flag == "--hysteresis")
+    braid = load_robot(out / "robot.toml").imperfections.braid
+    if flag == "--hysteresis":
+        assert braid is not None and braid.stribeck_ratio is None
+    else:
+        assert braid is None and load_robot(robot).imperfections.braid is not None
     r2 = runner.invoke(app, ["predict", win, *ELBOW, *LAB_ARGS, "--robot", str(out / "robot.toml"),
                              "--json"])
     assert r2.exit_code == 0, r2.output

@@ -190,7 +190,9 @@ def hysteresis_section(model: Any, old: dict | None) -> dict:
     from artmuscle.units import PA_PER_BAR
 
     braid = model.imperfections.braid
-    out = dict(old or {})
+    # the base's values, less a Stribeck option the fitted element does not have
+    out = {k: v for k, v in (old or {}).items()
+           if braid.stribeck_ratio is not None or not k.startswith("stribeck_")}
     out.update(enabled=True, dry_force_n=float(np.mean(np.asarray(braid.dry_force_n))),
                force_per_bar_n=float(np.mean(np.asarray(braid.force_per_pa))) * PA_PER_BAR,
                yield_contraction=float(np.mean(np.asarray(braid.yield_contraction))),
