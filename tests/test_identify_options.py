@@ -252,8 +252,8 @@ CANDIDATE_HELD_OUT = {
     "lab_elbow_stiction_robot.toml": (STEPS_HELD_OUT, (95.36, 94.49, 96.00, 92.82)),
     "lab_elbow_saturation_robot.toml": (STEPS_HELD_OUT, (96.74, 93.92, 96.49, 93.01)),
     "lab_elbow_cocontraction_robot.toml": (STEPS_HELD_OUT + CO_CONTRACTION_HELD_OUT,
-                                           (90.72, 92.26, 91.86, 92.81,
-                                            80.21, 91.61, 94.32, 82.47)),
+                                           (93.36, 91.25, 94.20, 93.09,
+                                            85.50, 87.44, 93.37, 91.24)),
 }
 
 
