@@ -260,9 +260,11 @@ CANDIDATE_HELD_OUT = {
 @pytest.mark.parametrize("candidate", sorted(CANDIDATE_HELD_OUT))
 def test_the_candidates_predict_their_held_out_windows_as_documented(candidate):
     windows, wants = CANDIDATE_HELD_OUT[candidate]
-    if not all(p.is_file() for p, _ in windows):
+    # pres4 is copied into examples/data; the others need the shared logs
+    cases = {f"{p}{w}": want for (p, w), want in zip(windows, wants, strict=True)
+             if p.is_file()}
+    if not cases:
         pytest.skip("the shared lab elbow logs are not here")
-    cases = {f"{p}{w}": want for (p, w), want in zip(windows, wants, strict=True)}
     r = CliRunner().invoke(app, ["predict", *cases, "--robot", str(DATA / candidate), *ELBOW,
                                  *LAB_ARGS, "--json"])
     assert r.exit_code == 0, r.output
