@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -12,7 +14,7 @@ from artmuscle.config import load_robot
 from artmuscle.control.flow_adaptation import FlowAdaptation
 from artmuscle.controller import Controller
 from artmuscle.errors import InputError
-from artmuscle.model.arm import static_equilibrium
+from artmuscle.model.arm import rk4, static_equilibrium
 from artmuscle.robustness import mismatch as mm
 from artmuscle.units import PA_PER_BAR
 
@@ -126,3 +128,34 @@ def test_a_non_finite_reading_is_skipped(arm):
     assert int(bad.updates) == int(st.updates)
     good = eqx.filter_jit(FlowAdaptation.update)(est, st, jnp.asarray(ys[50]))
     assert np.all(np.isfinite(np.asarray(good.mean))) and int(good.updates) == int(st.updates) + 1
+
+
+@pytest.mark.parametrize("options", [{}, {"vent_scale": 0.5, "saturation_pa": 0.8e5}],
+                         ids=["thesis", "fill-vent-saturation"])
+def test_the_prediction_is_the_arms_own_valve_law(arm, options):
+    """With the joints still, one tick of the filter's ``[P, dP]`` prediction is the arm's
+    pressure dynamics integrated over the tick: the same valve, fill/vent factor and
+    saturation included (the filter once left the fill/vent factor out)."""
+    valved = eqx.tree_at(lambda a: a.valve, arm, dataclasses.replace(arm.valve, **options))
+    est = FlowAdaptation(valved, DT_S)
+    n, m = valved.n_joints, valved.n_muscles
+    q = jnp.array([0.2, 0.6])
+    p = jnp.array([1.0e5, 3.0e5, 2.5e5, 0.5e5])
+    dp = jnp.array([1.0e5, -2.0e5, 0.0, 3.0e5])
+    p_des = jnp.array([3.5e5, 0.5e5, 1.0e5, 2.0e5])
+    mean = jnp.stack([p, dp, jnp.broadcast_to(valved.valve.flow_scale, (m,))], axis=-1)
+    got = est.propagate(mean, q, q, p_des)
+
+    def pressures_rate(t, z, u):  # the arm's own dynamics, its joints held at q
+        dx = valved.dynamics(t, jnp.concatenate([q, jnp.zeros(n), z]), u)
+        return dx[2 * n:]
+
+    z = jnp.concatenate([p, dp])
+    h = DT_S / est.substeps
+    for _ in range(est.substeps):
+        z = rk4(pressures_rate, 0.0, z, p_des, h)
+    np.testing.assert_allclose(got[:, 0], z[:m], rtol=1e-9)
+    np.testing.assert_allclose(got[:, 1], z[m:], rtol=1e-7, atol=1e-3)
+    if options:  # and the options matter here: the thesis valve predicts otherwise
+        plain = FlowAdaptation(arm, DT_S).propagate(mean, q, q, p_des)
+        assert float(jnp.max(jnp.abs(plain[:, 0] - got[:, 0]))) > 1.0e3

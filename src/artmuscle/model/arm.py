@@ -38,7 +38,6 @@ from artmuscle.model.imperfections import BraidFriction, Imperfections
 from artmuscle.model.joint import JointParams
 from artmuscle.model.valve import (
     ValveParams,
-    directional_frequency,
     natural_frequency,
     pressure_acceleration,
 )
@@ -233,9 +232,8 @@ class Arm(eqx.Module):
         z = self.braid_state(x)
         dq = self._held_still(dq)
         ddq = self.joint_accelerations(q, dq, p, z)
-        wn = directional_frequency(self.natural_frequencies(q), p, pressure_des_pa,
-                                   self.valve)
-        ddp = pressure_acceleration(p, dp, pressure_des_pa, wn, self.valve)
+        ddp = pressure_acceleration(p, dp, pressure_des_pa, self.natural_frequencies(q),
+                                    self.valve)
         if z is None:
             return jnp.concatenate([dq, ddq, dp, ddp])
         dz = self._braid.rate(z, self.contraction_rates(q, dq))

@@ -111,13 +111,17 @@ def pressure_acceleration(pressure_pa: ArrayLike, pressure_rate_pa_s: ArrayLike,
                           valve: ValveParams | None = None) -> Array:
     """Second derivative of the pressure (eq. 3.2), Pa/s^2.
 
-    ``ddP = wn^2 (Pdes - P) - 2 wn dP`` (critically damped, unit static gain); with the
-    ``valve``'s saturation ``S`` (:attr:`ValveParams.saturation_pa`, and its venting
-    ``vent_saturation_pa``) the error is ``S tanh((Pdes - P) / S)``: the same response to
-    errors well below ``S``, a ramp of at most ``wn S / 2`` Pa/s towards a far one. ``valve``
-    None or without a saturation: the linear eq. 3.2. The one place of eq. 3.2.
+    ``ddP = wn^2 (Pdes - P) - 2 wn dP`` (critically damped, unit static gain), ``wn_rad_s``
+    the muscle's eq. 3.3 frequency. With a ``valve``: ``wn`` for the direction
+    (:func:`directional_frequency`, its fill/vent factor), and with its saturation ``S``
+    (:attr:`ValveParams.saturation_pa`, and its venting ``vent_saturation_pa``) the error is
+    ``S tanh((Pdes - P) / S)``: the same response to errors well below ``S``, a ramp of at
+    most ``wn S / 2`` Pa/s towards a far one. ``valve`` None or without options: the linear,
+    symmetric eq. 3.2. The one place of eq. 3.2.
     """
     wn = jnp.asarray(wn_rad_s)
+    if valve is not None:
+        wn = directional_frequency(wn, pressure_pa, pressure_des_pa, valve)
     error = jnp.asarray(pressure_des_pa) - pressure_pa
     if valve is not None and valve.saturation_pa is not None:
         s = valve.saturation_pa
