@@ -190,6 +190,34 @@ def test_ctrl_c_sends_the_safe_command(arm, hold, tmp_path) -> None:
         assert len(list(csv.DictReader(f))) == report.ticks  # the log survives Ctrl-C
 
 
+def test_a_signal_right_after_a_command_still_logs_that_command(arm, hold, tmp_path,
+                                                                 monkeypatch) -> None:
+    """A fatal signal that lands just after a command left (the race a loaded CI machine hit:
+    149 rows for 150 commands) is deferred over the tick's record: every pressure command
+    sent has its row in the log."""
+    sent = []
+    send = ModuleDriver.send_pressures
+
+    def send_then_signal(self, pressures_pa):
+        words = send(self, pressures_pa)
+        sent.append(words)
+        if len(sent) == 20:
+            signal.raise_signal(signal.SIGTERM)  # its handler runs before this returns
+        return words
+
+    monkeypatch.setattr(ModuleDriver, "send_pressures", send_then_signal)
+    fake = StreamingFake(lambda t: (2.6, 2.9))
+    try:
+        report, _ = drive(fake, arm, hold, LoopConfig(period_ms=10, duration_s=10.0),
+                          log_path=tmp_path / "log.csv")
+    finally:
+        fake.close()
+    assert report.interrupted
+    with (tmp_path / "log.csv").open() as f:
+        rows = len(list(csv.DictReader(f)))
+    assert rows == report.ticks == len(sent) == 20
+
+
 def test_refuses_to_start_without_an_initialisation_reply(arm, hold) -> None:
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(("127.0.0.1", 0))

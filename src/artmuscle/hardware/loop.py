@@ -379,10 +379,10 @@ def _tick_loop(run: _Run, step_fn, cs, n_ticks: int, m: int, signals: SignalGuar
                           driver.last_status)
         state = out.state
         run.events.update(out.events)
-        p_est = driver.pressures_of(driver.send_pressures(out.u_pa))
-        if time.perf_counter() > target + period_s:
-            run.missed += 1
-        with signals.deferred():  # an interrupt never splits a row from its count
+        with signals.deferred():  # an interrupt never splits a sent command from its row
+            p_est = driver.pressures_of(driver.send_pressures(out.u_pa))
+            if time.perf_counter() > target + period_s:
+                run.missed += 1
             rec.add(start, k * period_s, fb.q, fb.dq, p_est, fb.last_label,
                     not fresh_since_tick, frame_age_s)
         fresh_since_tick = False

@@ -48,8 +48,8 @@ class SignalGuard:
 
     @contextlib.contextmanager
     def deferred(self) -> Iterator[None]:
-        """A block a signal must not cut (microseconds: a tick's record); the interrupt
-        that came in it is raised when it ends."""
+        """A block a signal must not cut (microseconds: a tick's command and its record); the
+        interrupt that came in it is raised when it ends."""
         self.deferring += 1
         try:
             yield
